@@ -1,0 +1,1 @@
+"""Subcommands of the ``tauctl`` CLI; one module per command, each with ``add_subparser()``."""

@@ -1,0 +1,43 @@
+"""Exception hierarchy: every user-facing failure is a TauctlError subclass."""
+
+__all__ = [
+    "TauctlError",
+    "ScenarioError",
+    "ModelError",
+    "QuantizationError",
+    "SimulationError",
+    "LinkError",
+]
+
+
+class TauctlError(Exception):
+    """Base class; the CLI prints ``error: <message>`` and exits with status 2."""
+
+
+class ScenarioError(TauctlError):
+    """A scenario or input file is invalid; the message names the field and what was expected."""
+
+    def __init__(self, field: str, expected: str, got: object = None) -> None:
+        self.field = field
+        self.expected = expected
+        self.got = got
+        msg = f"{field}: expected {expected}"
+        if got is not None:
+            msg += f", got {got!r}"
+        super().__init__(msg)
+
+
+class ModelError(TauctlError):
+    """A model is ill-posed (singular mass matrix, mismatched sizes, negative delay, NaN, ...)."""
+
+
+class QuantizationError(TauctlError):
+    """A physical gain or delay cannot be represented in the firmware format."""
+
+
+class SimulationError(TauctlError):
+    """The native simulator failed or could not be built/loaded."""
+
+
+class LinkError(TauctlError):
+    """LCM or CAN link failure (bad frame, missing interface, ...)."""

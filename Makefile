@@ -70,6 +70,7 @@ TEST_STEPS :=
 BENCH_STEPS :=
 GEN_C :=
 -include mk/*.mk
+-include $(wildcard $(BUILD)/*/tests/*.d $(BUILD)/*/simtests/*.d)
 
 .PHONY: help setup native firmware test ctest ctest-asan pytest coverage bench verify clean gen-c lint
 

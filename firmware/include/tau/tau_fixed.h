@@ -53,10 +53,10 @@ typedef struct {
 #define TAU_GAIN_SHIFT_MIN 0
 #define TAU_GAIN_SHIFT_MAX 62
 /* A gain used in a controller accumulator must have s >= TAU_GAIN_ACC_SHIFT_MIN: then every term
- * tau_gain_term() returns has magnitude <= 2^57, so up to 64 terms sum in a tau_acc_t without
+ * tau_gain_term() returns has magnitude <= 2^57, so up to TAU_ACC_MAX_TERMS (32) terms sum in a tau_acc_t without
  * overflow. Controller init functions reject gains with a smaller shift (TAU_ERR_RANGE). */
 #define TAU_GAIN_ACC_SHIFT_MIN 5
-#define TAU_ACC_MAX_TERMS 64
+#define TAU_ACC_MAX_TERMS 32
 
 /* ------------------------------------------------------------------ saturation */
 

@@ -183,7 +183,7 @@ static void test_q31_mac_is_exact_and_narrows_with_rounding(void **state)
     long mismatches = 0;
     for (long i = 0; i < N_RANDOM; i++) {
         int32_t a = rand_i32(), b = rand_i32(), c = rand_i32();
-        int64_t acc = (int64_t)c << 20; /* |acc| <= 2^51, leaves the documented headroom */
+        int64_t acc = (int64_t)c * (1 << 20); /* |acc| <= 2^51, leaves the documented headroom */
         int64_t got = tau_q31_mac(acc, a, b);
         i128 want = (i128)acc + (i128)a * b;
         mismatches += (i128)got != want;

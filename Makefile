@@ -114,12 +114,13 @@ coverage: $(SETUP_STAMP) $(native-cov_TEST_BINS)
 	$(Q)find $(BUILD)/native-cov -name '*.gcda' -delete
 	$(Q)scripts/run_ctests.sh native-cov $(native-cov_TEST_BINS) >/dev/null
 	@mkdir -p $(BUILD)/coverage
-	$(Q)$(VENV)/bin/gcovr -r . --object-directory $(BUILD)/native-cov -f firmware -f sim -b \
-	  --txt $(BUILD)/coverage/coverage.txt --html-details $(BUILD)/coverage/index.html \
-	  --txt-metric line --exclude-unreachable-branches
 	$(Q)$(VENV)/bin/gcovr -r . --object-directory $(BUILD)/native-cov -f firmware -f sim \
-	  --txt $(BUILD)/coverage/coverage-lines.txt
-	$(Q)cat $(BUILD)/coverage/coverage-lines.txt
+	  --exclude-unreachable-branches --txt-metric line --txt $(BUILD)/coverage/lines.txt \
+	  --html-details $(BUILD)/coverage/index.html
+	$(Q)$(VENV)/bin/gcovr -r . --object-directory $(BUILD)/native-cov -f firmware -f sim \
+	  --exclude-unreachable-branches --txt-metric branch --txt $(BUILD)/coverage/branches.txt
+	$(Q)cat $(BUILD)/coverage/lines.txt $(BUILD)/coverage/branches.txt > $(BUILD)/coverage/coverage.txt
+	$(Q)cat $(BUILD)/coverage/coverage.txt
 	@echo "coverage: $(BUILD)/coverage/coverage.txt, $(BUILD)/coverage/index.html"
 
 ## bench: run the benchmarks and write build/bench.json

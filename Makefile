@@ -76,7 +76,8 @@ GEN_C :=
 
 ## help: list the targets
 help:
-	@grep -hE '^## [a-zA-Z0-9_-]+:' $(MAKEFILE_LIST) | sed -e 's/^## //' | awk -F': ' '{printf "  %-14s %s\n", $$1, $$2}'
+	@grep -hE '^## [a-zA-Z0-9_-]+:' $(MAKEFILE_LIST) | sed -E 's/^## ([a-zA-Z0-9_-]+): */\1|/' | \
+	  awk -F'|' '{printf "  %-14s %s\n", $$1, $$2}'
 
 ## setup: install Debian packages and the .venv (idempotent; fast when present)
 setup: $(SETUP_STAMP)

@@ -42,7 +42,9 @@ def _as_2d(y: np.ndarray) -> np.ndarray:
     if y.ndim == 1:
         y = y[:, None]
     if y.ndim != 2:
-        raise ModelError(f"identify: y must be 1-D or 2-D (samples × channels), got shape {y.shape}")
+        raise ModelError(
+            f"identify: y must be 1-D or 2-D (samples × channels), got shape {y.shape}"
+        )
     if not np.all(np.isfinite(y)):
         raise ModelError("identify: y contains NaN or inf")
     return y

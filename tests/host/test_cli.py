@@ -4,7 +4,6 @@ import subprocess
 import sys
 
 import pytest
-
 from tauctl import cli
 from tauctl.errors import ScenarioError, TauctlError
 

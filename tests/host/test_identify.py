@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 from scipy import signal
-
 from tauctl import identify
 from tauctl.errors import ModelError
 
@@ -16,7 +15,9 @@ def test_matrix_pencil_recovers_damped_modes_exactly():
     t = np.arange(0, 4.0, 1e-3)
     y = np.real(np.exp(np.outer(t, roots)) @ amps)
     got = identify.dominant_roots(t, y, order=5, stride=5)
-    assert_allclose(np.sort_complex([r.s for r in got]), np.sort_complex(roots), rtol=1e-8, atol=1e-8)
+    assert_allclose(
+        np.sort_complex([r.s for r in got]), np.sort_complex(roots), rtol=1e-8, atol=1e-8
+    )
 
 
 def test_matrix_pencil_uses_all_channels_to_see_a_mode_hidden_in_one():
@@ -25,7 +26,9 @@ def test_matrix_pencil_uses_all_channels_to_see_a_mode_hidden_in_one():
     y2 = np.exp(-2 * t) * np.sin(11 * t)  # only mode B
     got = identify.dominant_roots(t, np.column_stack([y1, y2]), order=4)
     assert_allclose(
-        np.sort_complex([r.s for r in got]), np.sort_complex([-1 + 5j, -1 - 5j, -2 + 11j, -2 - 11j]), atol=1e-8
+        np.sort_complex([r.s for r in got]),
+        np.sort_complex([-1 + 5j, -1 - 5j, -2 + 11j, -2 - 11j]),
+        atol=1e-8,
     )
 
 
@@ -43,7 +46,9 @@ def test_matrix_pencil_tolerates_small_noise():
     y = np.exp(-0.8 * t) * np.cos(6 * t) + 1e-4 * rng.standard_normal(t.size)
     got = identify.dominant_roots(t, y, order=2)
     # With 1e-4 white noise on a unit response the pencil bias is far below 0.1 %.
-    assert_allclose(np.sort_complex([r.s for r in got]), np.sort_complex([-0.8 - 6j, -0.8 + 6j]), rtol=1e-3)
+    assert_allclose(
+        np.sort_complex([r.s for r in got]), np.sort_complex([-0.8 - 6j, -0.8 + 6j]), rtol=1e-3
+    )
 
 
 def test_settling_and_rise_time_of_second_order_step_match_dense_reference():

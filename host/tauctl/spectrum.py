@@ -1,0 +1,858 @@
+"""Rightmost characteristic roots of a linear retarded DDE, with a completeness certificate.
+
+Method (the infinitesimal-generator approach of Breda, Maset and Vermiglio, SIAM J. Sci. Comput.
+27 (2005) 482-495, as used by DDE-BIFTOOL's ``dde_stst_eig_cheb`` and TRACE-DDE):
+
+1. **Seeds.** The solution operator's generator acts on functions on [-tau_max, 0]. It is
+   discretised by collocation at the N+1 Chebyshev extremal points theta_j; the derivative rows are
+   the Chebyshev differentiation matrix and the boundary row is A0 phi(0) + sum_k Ak p(-tau_k), with
+   p the interpolant (barycentric formula). The eigenvalues of this n(N+1) matrix approximate the
+   rightmost roots with spectral accuracy. N is chosen from the root-modulus bound below and grown
+   (x1.6) until the certificate closes.
+2. **Newton.** Each seed is refined by Newton's method on f(s) = det Delta(s),
+   Delta(s) = s I - A0 - sum_k Ak exp(-s tau_k), using f'/f = trace(Delta^-1 Delta').
+3. **Clusters.** Refined points closer than ``group_rtol`` are analysed together on a small circle:
+   the trapezoidal rule (spectrally accurate on a circle) gives the moments
+   p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds; p_0 is the number of roots inside
+   (argument principle), p_1/p_0 their mean, and the Hankel pencil of p_0..p_{2m-1} the individual
+   roots (Kravanja-Sakurai-Van Barel). Roots of the pencil closer than ``cluster_rtol`` form one
+   reported root: the cluster mean, with multiplicity = their count. The mean of a cluster is well
+   conditioned even when the individual roots (of an m-fold root perturbed by rounding) are not,
+   so a triple root comes out as one accurate root of multiplicity 3, never as three poor ones.
+4. **Certificate.** Every root with Re s >= min_re satisfies |s| <= rho(|A0| + sum_k |Ak|
+   exp(-min_re tau_k)) = Y (s is an eigenvalue of A0 + sum_k Ak exp(-s tau_k), and the spectral
+   radius is monotone on nonnegative matrices). The number of roots in the rectangle
+   [x_left, Y'] x [-Y', Y'] (Y' slightly above Y; x_left <= min_re, moved off any root) is the
+   winding number of det Delta along its boundary, tracked by adaptive phase continuation (each
+   step below pi/6, every step checked by bisection). The result is certified when that number
+   equals the sum of the multiplicities found.
+
+Roots are returned sorted by descending real part (rightmost first); a conjugate pair lists the
+positive imaginary part first. The certificate is numerical (floating point, adaptive sampling),
+not interval arithmetic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .dde import DDE
+from .errors import ModelError
+
+__all__ = [
+    "Root",
+    "Certificate",
+    "Spectrum",
+    "rightmost_roots",
+    "ig_eigenvalues",
+    "refine_root",
+    "count_roots_in_disk",
+    "count_roots_in_rectangle",
+    "disk_moments",
+    "root_bound",
+    "backward_error",
+]
+
+_EPS = np.finfo(float).eps
+
+
+# ---------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Root:
+    """One characteristic root (or cluster of roots reported as a multiple root).
+
+    Attributes
+    ----------
+    value : complex
+        The root [1/s]; for a multiple root, the mean of the cluster.
+    multiplicity : int
+        Number of roots in the cluster (algebraic multiplicity for an exact multiple root).
+    residual : float
+        Smallest singular value of Delta(value) (of the balanced system) [1/s].
+    backward_error : float
+        residual / (|s| + ||A0|| + sum_k ||Ak|| |exp(-s tau_k)|): the normwise backward error.
+    confirmed : bool
+        The argument-principle count on a circle of ``radius`` around ``value`` equals
+        ``multiplicity``.
+    radius : float
+        Radius of that circle [1/s].
+    spread : float
+        Largest distance of the cluster's individual roots from ``value`` [1/s] (0 if simple).
+    """
+
+    value: complex
+    multiplicity: int = 1
+    residual: float = 0.0
+    backward_error: float = 0.0
+    confirmed: bool = False
+    radius: float = 0.0
+    spread: float = 0.0
+
+    @property
+    def re(self) -> float:
+        return float(self.value.real)
+
+    @property
+    def im(self) -> float:
+        return float(self.value.imag)
+
+    def as_dict(self) -> dict:
+        return {
+            "re": self.re,
+            "im": self.im,
+            "multiplicity": int(self.multiplicity),
+            "residual": float(self.residual),
+            "backward_error": float(self.backward_error),
+            "confirmed": bool(self.confirmed),
+            "radius": float(self.radius),
+            "spread": float(self.spread),
+        }
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Argument-principle count over the search region against the roots found.
+
+    Attributes
+    ----------
+    region : (x_left, x_right, y_low, y_high)
+        The rectangle [1/s]; every root with Re s >= x_left lies inside it (|s| <= bound).
+    min_re : float
+        The requested line; x_left <= min_re (moved left, off any root, when one is close).
+    bound : float
+        The modulus bound Y on roots with Re s >= x_left [1/s].
+    count : int
+        Winding number of det Delta along the boundary = number of roots inside.
+    found : int
+        Sum of the multiplicities of the roots returned.
+    ok : bool
+        ``count == found``.
+    evaluations : int
+        Evaluations of det Delta on the boundary.
+    """
+
+    region: tuple[float, float, float, float]
+    min_re: float
+    bound: float
+    count: int
+    found: int
+    ok: bool
+    evaluations: int = 0
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["region"] = [float(x) for x in self.region]
+        return d
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Roots right of a line, rightmost first, with the certificate.
+
+    Attributes
+    ----------
+    roots : tuple of Root
+        Sorted by descending real part (then descending imaginary part).
+    certificate : Certificate
+    N : int
+        Chebyshev discretisation index used for the seeds (0 for an ODE).
+    """
+
+    roots: tuple[Root, ...]
+    certificate: Certificate
+    N: int = 0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def values(self) -> np.ndarray:
+        """Root values, repeated by multiplicity is *not* applied (one entry per reported root)."""
+        return np.array([r.value for r in self.roots], dtype=complex)
+
+    @property
+    def abscissa(self) -> float:
+        """Real part of the rightmost root (the spectral abscissa) [1/s]."""
+        return self.roots[0].re if self.roots else float("-inf")
+
+    @property
+    def stable(self) -> bool:
+        """True when every root found lies strictly in the open left half-plane."""
+        return self.abscissa < 0.0
+
+    def as_dict(self) -> dict:
+        return {
+            "roots": [r.as_dict() for r in self.roots],
+            "certificate": self.certificate.as_dict(),
+            "N": int(self.N),
+        }
+
+
+# ---------------------------------------------------------------------------- evaluation
+class _Evaluator:
+    """Batched Delta(s), Delta'(s) and derived quantities for one (balanced) DDE."""
+
+    def __init__(self, dde: DDE) -> None:
+        self.n = dde.n
+        self.a0 = np.asarray(dde.A0, dtype=float)
+        self.taus = np.array([t for t, _ in dde.delays], dtype=float)
+        self.mats = np.array([a for _, a in dde.delays], dtype=float).reshape(-1, self.n, self.n)
+        self.eye = np.eye(self.n)
+        self.norm0 = float(np.linalg.norm(self.a0, 2))
+        self.normk = np.array([np.linalg.norm(a, 2) for a in self.mats])
+        self.count = 0
+
+    def delta(self, s: np.ndarray) -> np.ndarray:
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        self.count += s.size
+        d = s[:, None, None] * self.eye - self.a0
+        if self.taus.size:
+            e = np.exp(-np.outer(s, self.taus))  # (p, k)
+            d = d - np.einsum("pk,kij->pij", e, self.mats)
+        return d
+
+    def ddelta(self, s: np.ndarray) -> np.ndarray:
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        d = np.broadcast_to(self.eye.astype(complex), (s.size, self.n, self.n)).copy()
+        if self.taus.size:
+            e = np.exp(-np.outer(s, self.taus)) * self.taus
+            d = d + np.einsum("pk,kij->pij", e, self.mats)
+        return d
+
+    def logderiv(self, s: np.ndarray) -> np.ndarray:
+        """trace(Delta^-1 Delta') = (det Delta)'/det Delta, batched."""
+        d = self.delta(s)
+        dp = self.ddelta(s)
+        try:
+            x = np.linalg.solve(d, dp)
+        except np.linalg.LinAlgError:
+            x = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(d, dp)])
+        return np.trace(x, axis1=1, axis2=2)
+
+    def phase(self, s: np.ndarray) -> np.ndarray:
+        sign, _ = np.linalg.slogdet(self.delta(s))
+        return np.angle(sign)
+
+    def sigma_min(self, s: complex) -> float:
+        return float(np.linalg.svd(self.delta(np.array([s]))[0], compute_uv=False)[-1])
+
+    def backward_error(self, s: complex) -> float:
+        scale = abs(s) + self.norm0
+        if self.taus.size:
+            scale += float(np.sum(self.normk * np.abs(np.exp(-s * self.taus))))
+        res = self.sigma_min(s)
+        return res / scale if scale > 0 else res
+
+
+def _balanced(dde: DDE) -> DDE:
+    """Diagonal similarity (powers of two, exact) that balances |A0| + sum |Ak|."""
+    total = np.abs(dde.A0)
+    for _, a in dde.delays:
+        total = total + np.abs(a)
+    if dde.n == 1 or not np.any(total):
+        return dde
+    _, (scale, _) = scipy.linalg.matrix_balance(total, permute=False, separate=True)
+    scale = np.where(scale > 0, scale, 1.0)
+    t = np.diag(scale)
+    ti = np.diag(1.0 / scale)
+    return DDE(ti @ dde.A0 @ t, tuple((tau, ti @ a @ t) for tau, a in dde.delays), dde.labels)
+
+
+def root_bound(dde: DDE, min_re: float) -> float:
+    """Y such that every root with Re s >= min_re has |s| <= Y [1/s].
+
+    s is an eigenvalue of M(s) = A0 + sum Ak exp(-s tau_k) and |M(s)| <= |A0| + sum |Ak|
+    exp(-min_re tau_k) entrywise, so |s| <= rho(M(s)) <= rho of that nonnegative matrix.
+    """
+    p = np.abs(np.asarray(dde.A0, dtype=float))
+    for tau, a in dde.delays:
+        expo = -min_re * tau
+        if expo > 700:
+            return float("inf")
+        p = p + np.abs(a) * np.exp(expo)
+    return float(np.max(np.abs(np.linalg.eigvals(p)))) if p.size else 0.0
+
+
+def backward_error(dde: DDE, s: complex) -> float:
+    """Normwise backward error of s as a root of det Delta (for ``dde`` as given)."""
+    return _Evaluator(dde).backward_error(complex(s))
+
+
+# ---------------------------------------------------------------------------- discretisation
+def _cheb(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev extremal points x_j = cos(j pi / n) and the differentiation matrix (Trefethen)."""
+    j = np.arange(n + 1)
+    x = np.cos(np.pi * j / n)
+    c = np.where((j == 0) | (j == n), 2.0, 1.0) * (-1.0) ** j
+    dx = x[:, None] - x[None, :]
+    d = np.outer(c, 1.0 / c) / (dx + np.eye(n + 1))
+    d = d - np.diag(np.sum(d, axis=1))
+    return x, d
+
+
+def _bary_row(x: np.ndarray, xi: float) -> np.ndarray:
+    """Lagrange basis values at xi for the Chebyshev extremal points x (barycentric)."""
+    n = x.size - 1
+    w = (-1.0) ** np.arange(n + 1)
+    w[0] *= 0.5
+    w[-1] *= 0.5
+    diff = xi - x
+    hit = np.flatnonzero(np.abs(diff) < 1e-15)
+    if hit.size:
+        row = np.zeros(n + 1)
+        row[hit[0]] = 1.0
+        return row
+    t = w / diff
+    return t / np.sum(t)
+
+
+def ig_eigenvalues(dde: DDE, N: int) -> np.ndarray:
+    """Eigenvalues of the Chebyshev collocation of the infinitesimal generator (index N).
+
+    The interval [-tau_max, 0] is mapped to [-1, 1] (x = 1 + 2 theta / tau_max); the matrix has
+    n (N + 1) rows. Returns all its eigenvalues [1/s], unsorted. For an ODE (tau_max = 0) returns
+    the eigenvalues of A0 + sum Ak.
+    """
+    tau_max = dde.tau_max
+    n = dde.n
+    if tau_max == 0.0:
+        return np.linalg.eigvals(dde.undelayed()).astype(complex)
+    if N < 2:
+        raise ModelError(f"N: expected a discretisation index >= 2, got {N}")
+    scale = 2.0 / tau_max  # time unit in which tau_max = 2 and theta in [-2, 0] <-> x in [-1, 1]
+    x, d = _cheb(N)
+    big = np.kron(d, np.eye(n))
+    row = np.zeros((n, n * (N + 1)))
+    row[:, :n] += dde.A0 / scale
+    for tau, a in dde.delays:
+        ell = _bary_row(x, 1.0 - tau * scale)
+        row += np.kron(ell[None, :], a / scale)
+    big[:n, :] = row
+    return scipy.linalg.eigvals(big, check_finite=False) * scale
+
+
+# ---------------------------------------------------------------------------- Newton
+def _newton(ev: _Evaluator, seeds: np.ndarray, maxit: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Batched Newton on det Delta; returns the points and a 'settled' flag per seed."""
+    s = np.array(seeds, dtype=complex)
+    active = np.ones(s.size, dtype=bool)
+    last = np.full(s.size, np.inf)
+    for _ in range(maxit):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        with np.errstate(all="ignore"):
+            g = ev.logderiv(s[idx])
+            step = 1.0 / g
+        bad = ~np.isfinite(step)
+        step[bad] = 0.0
+        mag = np.abs(step)
+        # Damp wild steps (more than 10x the previous one): keep Newton local to its seed.
+        wild = np.isfinite(last[idx]) & (mag > 10.0 * last[idx]) & (mag > 1e-8)
+        step[wild] *= 10.0 * last[idx][wild] / mag[wild]
+        s[idx] = s[idx] - step
+        tiny = mag <= 4.0 * _EPS * np.maximum(1.0, np.abs(s[idx]))
+        stall = np.isfinite(last[idx]) & (mag >= last[idx]) & (mag < 1e-6 * np.maximum(1.0, np.abs(s[idx])))
+        done = bad | tiny | stall
+        last[idx] = mag
+        active[idx[done]] = False
+    return s, ~active
+
+
+def refine_root(dde: DDE, s0: complex, multiplicity: int = 1, maxit: int = 60) -> complex:
+    """Newton on det Delta from s0 (with the multiplicity-corrected step m f/f' when m > 1)."""
+    ev = _Evaluator(dde)
+    s = complex(s0)
+    for _ in range(maxit):
+        with np.errstate(all="ignore"):
+            g = ev.logderiv(np.array([s]))[0]
+        if not np.isfinite(g) or g == 0:
+            break
+        step = multiplicity / g
+        s -= step
+        if abs(step) <= 4.0 * _EPS * max(1.0, abs(s)):
+            break
+    return s
+
+
+# ---------------------------------------------------------------------------- contour counts
+def _disk_moments(
+    ev: _Evaluator, c: complex, r: float, kmax: int, m0: int = 32, mmax: int = 8192
+) -> tuple[np.ndarray, bool]:
+    """p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds for k = 0..kmax (trapezoid)."""
+    prev = None
+    m = m0
+    while True:
+        theta = 2.0 * np.pi * (np.arange(m) + 0.5) / m
+        w = np.exp(1j * theta)
+        with np.errstate(all="ignore"):
+            g = ev.logderiv(c + r * w)
+        if not np.all(np.isfinite(g)):
+            return np.full(kmax + 1, np.nan, dtype=complex), False
+        base = r * w * g
+        p = np.array([np.mean(base * w**k) for k in range(kmax + 1)])
+        if prev is not None:
+            err = np.max(np.abs(p - prev))
+            near = abs(p[0].real - round(p[0].real)) < 1e-6 and abs(p[0].imag) < 1e-6
+            if err < 1e-11 * max(1.0, np.max(np.abs(p))) and near:
+                return p, True
+        if m >= mmax:
+            return p, False
+        prev = p
+        m *= 2
+
+
+def disk_moments(dde: DDE, center: complex, radius: float, kmax: int = 1) -> np.ndarray:
+    """Moments p_0..p_kmax of the roots inside the circle |s - center| = radius.
+
+    p_0 is the root count, p_k = sum_i ((s_i - center)/radius)^k. Raises ModelError if the
+    trapezoidal rule does not converge (a root on or very near the circle).
+    """
+    p, ok = _disk_moments(_Evaluator(dde), complex(center), float(radius), kmax)
+    if not ok:
+        raise ModelError(
+            f"contour: no convergence on |s - ({center:.6g})| = {radius:.3g}; a root lies on or "
+            "very near the circle"
+        )
+    return p
+
+
+def count_roots_in_disk(dde: DDE, center: complex, radius: float) -> int:
+    """Argument-principle count of the roots inside |s - center| < radius."""
+    return int(round(disk_moments(dde, center, radius, 0)[0].real))
+
+
+class _OnContour(Exception):
+    pass
+
+
+def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
+    """Winding number of det Delta around the closed polygon through ``corners``."""
+    total = 0.0
+    for a, b in zip(corners, corners[1:] + corners[:1]):
+        length = abs(b - a)
+        k = max(16, int(np.ceil(length / h0)))
+        t = np.linspace(0.0, 1.0, k + 1)
+        ph = ev.phase(a + (b - a) * t)
+        tiny = 1e-13
+        for _ in range(200):
+            dph = np.angle(np.exp(1j * (ph[1:] - ph[:-1])))
+            bad = np.flatnonzero(np.abs(dph) > np.pi / 6)
+            if bad.size == 0:
+                # Check every step by bisection: the two halves must add up to the whole.
+                mid = 0.5 * (t[1:] + t[:-1])
+                pm = ev.phase(a + (b - a) * mid)
+                d1 = np.angle(np.exp(1j * (pm - ph[:-1])))
+                d2 = np.angle(np.exp(1j * (ph[1:] - pm)))
+                incons = np.flatnonzero(np.abs(d1 + d2 - dph) > 1e-6)
+                t = np.sort(np.concatenate([t, mid]))
+                ph_new = np.empty(t.size)
+                ph_new[0::2] = ph
+                ph_new[1::2] = pm
+                ph = ph_new
+                if incons.size == 0:
+                    break
+                continue
+            if np.min(np.diff(t)[bad]) * length < tiny * max(1.0, abs(a), abs(b)):
+                raise _OnContour()
+            mid = 0.5 * (t[bad] + t[bad + 1])
+            pm = ev.phase(a + (b - a) * mid)
+            t = np.concatenate([t, mid])
+            ph = np.concatenate([ph, pm])
+            order = np.argsort(t)
+            t, ph = t[order], ph[order]
+        else:
+            raise _OnContour()
+        dph = np.angle(np.exp(1j * (ph[1:] - ph[:-1])))
+        total += float(np.sum(dph))
+    return int(round(total / (2.0 * np.pi)))
+
+
+def count_roots_in_rectangle(dde: DDE, x0: float, x1: float, y0: float, y1: float) -> int:
+    """Argument-principle count of the roots in the open rectangle (x0, x1) x (y0, y1).
+
+    Raises ModelError when a root lies on the boundary.
+    """
+    ev = _Evaluator(_balanced(dde))
+    h0 = _phase_step(dde, max(abs(x1 - x0), abs(y1 - y0)))
+    corners = [complex(x0, y0), complex(x1, y0), complex(x1, y1), complex(x0, y1)]
+    try:
+        return _winding(ev, corners, h0)
+    except _OnContour as exc:
+        raise ModelError("contour: a root lies on the boundary of the rectangle") from exc
+
+
+def _phase_step(dde: DDE, extent: float) -> float:
+    tau = dde.tau_max
+    h = extent / 64.0
+    if tau > 0:
+        h = min(h, 0.25 / tau)
+    return max(h, 1e-9)
+
+
+# ---------------------------------------------------------------------------- main driver
+def _linkage(points: np.ndarray, tol: np.ndarray) -> list[list[int]]:
+    """Single-linkage groups: i ~ j when |p_i - p_j| <= max(tol_i, tol_j)."""
+    n = points.size
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(points[i] - points[j]) <= max(tol[i], tol[j]):
+                ri, rj = find(i), find(j)
+                if ri != rj:
+                    parent[rj] = ri
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(i)
+    return list(groups.values())
+
+
+def _hankel_roots(p: np.ndarray, m: int) -> np.ndarray:
+    """Roots (in the scaled variable) from moments p_0..p_{2m-1}."""
+    if m == 1:
+        return np.array([p[1] / p[0]])
+    h0 = np.array([[p[i + j] for j in range(m)] for i in range(m)])
+    h1 = np.array([[p[i + j + 1] for j in range(m)] for i in range(m)])
+    return scipy.linalg.eigvals(h1, h0)
+
+
+def _analyse(
+    ev: _Evaluator,
+    points: np.ndarray,
+    guards: np.ndarray,
+    group_rtol: float,
+    cluster_rtol: float,
+) -> list[Root]:
+    """Turn refined Newton points into confirmed roots (clusters resolved by disk moments)."""
+    if points.size == 0:
+        return []
+    scale = np.maximum(1.0, np.abs(points))
+    groups = _linkage(points, group_rtol * scale)
+    roots: list[Root] = []
+    allpts = np.concatenate([points, guards])
+    for g in groups:
+        gp = points[g]
+        c = complex(np.mean(gp))
+        spread_n = float(np.max(np.abs(gp - c)))
+        others = np.delete(allpts, g)
+        others = others[np.abs(others - c) > 2.0 * spread_n + 1e-300]
+        d_other = float(np.min(np.abs(others - c))) if others.size else np.inf
+        r_want = max(20.0 * spread_n, group_rtol * max(1.0, abs(c)))
+        r = min(0.45 * d_other, r_want)
+        if r <= spread_n:
+            r = 0.5 * (spread_n + 0.5 * d_other) if np.isfinite(d_other) else 2 * spread_n
+        p, ok = _disk_moments(ev, c, r, 1)
+        if not ok:
+            r *= 0.7
+            p, ok = _disk_moments(ev, c, r, 1)
+        if not ok:
+            continue
+        m = int(round(p[0].real))
+        if m <= 0:
+            continue
+        if m > 1:
+            p, ok2 = _disk_moments(ev, c, r, 2 * m - 1)
+            ok = ok and ok2
+        w = _hankel_roots(p, m)
+        pts = c + r * w
+        sub = _linkage(pts, cluster_rtol * np.maximum(1.0, np.abs(pts)))
+        if len(sub) == 1:
+            mean = c + r * p[1] / p[0]
+            spread = float(np.max(np.abs(pts - mean))) if m > 1 else 0.0
+            if m == 1:
+                mean = _polish(ev, mean)
+            roots.append(_make_root(ev, mean, m, ok, r, spread))
+            continue
+        for sg in sub:
+            sp = pts[sg]
+            mean = complex(np.mean(sp))
+            rest = np.delete(pts, sg)
+            rr = 0.45 * float(np.min(np.abs(rest - mean)))
+            if len(sg) == 1:
+                mean = _polish(ev, mean)
+                spread = 0.0
+            else:
+                spread = float(np.max(np.abs(sp - mean)))
+            q, okq = _disk_moments(ev, mean, rr, 1)
+            conf = okq and int(round(q[0].real)) == len(sg)
+            if okq and len(sg) > 1 and conf:
+                mean = mean + rr * q[1] / q[0]
+            roots.append(_make_root(ev, mean, len(sg), conf, rr, spread))
+    return roots
+
+
+def _polish(ev: _Evaluator, s: complex) -> complex:
+    best = complex(s)
+    for _ in range(8):
+        with np.errstate(all="ignore"):
+            g = ev.logderiv(np.array([best]))[0]
+        if not np.isfinite(g) or g == 0:
+            break
+        step = 1.0 / g
+        best -= step
+        if abs(step) <= 4.0 * _EPS * max(1.0, abs(best)):
+            break
+    return best
+
+
+def _make_root(ev: _Evaluator, s: complex, m: int, ok: bool, r: float, spread: float) -> Root:
+    s = complex(s)
+    if abs(s.imag) <= 1e-13 * max(1.0, abs(s)) * max(1, m):
+        s = complex(s.real, 0.0)
+    return Root(
+        value=s,
+        multiplicity=int(m),
+        residual=ev.sigma_min(s),
+        backward_error=ev.backward_error(s),
+        confirmed=bool(ok),
+        radius=float(r),
+        spread=float(spread),
+    )
+
+
+def _symmetrise(roots: list[Root]) -> list[Root]:
+    """Real systems: pair each root with its conjugate (average the pair), keep real roots real."""
+    out: list[Root] = []
+    used = [False] * len(roots)
+    for i, r in enumerate(roots):
+        if used[i]:
+            continue
+        used[i] = True
+        if r.value.imag == 0.0:
+            out.append(r)
+            continue
+        best, dist = -1, np.inf
+        for j in range(i + 1, len(roots)):
+            if used[j] or roots[j].multiplicity != r.multiplicity:
+                continue
+            d = abs(roots[j].value - r.value.conjugate())
+            if d < dist:
+                best, dist = j, d
+        tol = 1e-8 * max(1.0, abs(r.value)) + 10 * r.spread
+        if best >= 0 and dist <= tol:
+            used[best] = True
+            other = roots[best]
+            v = 0.5 * (r.value + other.value.conjugate())
+            v = complex(v.real, abs(v.imag))
+            kw = dict(
+                multiplicity=r.multiplicity,
+                residual=max(r.residual, other.residual),
+                backward_error=max(r.backward_error, other.backward_error),
+                confirmed=r.confirmed and other.confirmed,
+                radius=min(r.radius, other.radius),
+                spread=max(r.spread, other.spread),
+            )
+            out.append(Root(v, **kw))
+            out.append(Root(v.conjugate(), **kw))
+        else:
+            out.append(r)
+    return out
+
+
+def _sort_key(r: Root) -> tuple[float, float]:
+    return (-r.re, -r.im)
+
+
+def rightmost_roots(
+    dde: DDE,
+    min_re: float | None = None,
+    count: int | None = None,
+    *,
+    group_rtol: float = 1e-3,
+    cluster_rtol: float = 1e-6,
+    max_size: int = 1600,
+    max_bound_tau: float = 4000.0,
+) -> Spectrum:
+    """Characteristic roots with Re s >= min_re, certified complete.
+
+    Parameters
+    ----------
+    dde : DDE
+        The system (any real scaling; it is balanced internally by an exact diagonal similarity).
+    min_re : float, optional
+        Search line [1/s]. When omitted, the line is placed in the gap below the ``count``-th
+        rightmost root (count defaults to 10).
+    count : int, optional
+        Return at most this many roots (rightmost first). The certificate still covers the
+        whole region.
+    group_rtol : float
+        Newton points within group_rtol * max(1, |s|) are analysed on one circle.
+    cluster_rtol : float
+        Roots within cluster_rtol * max(1, |s|) of each other are reported as one root with
+        multiplicity (cluster mean). The default, 1e-6, is well above the rounding-induced
+        splitting of an exact triple root (about 1e-8 relative on the circle) and far below any
+        physically distinct pair.
+    max_size : int
+        Largest n (N + 1) for the discretisation.
+    max_bound_tau : float
+        Refuse regions whose modulus bound Y satisfies Y * tau_max > max_bound_tau (far too many
+        roots right of min_re; move min_re right).
+
+    Returns
+    -------
+    Spectrum
+        Roots sorted by descending real part, with the certificate.
+
+    Raises
+    ------
+    ModelError
+        min_re not finite, or the region too large.
+    """
+    if not isinstance(dde, DDE):
+        raise ModelError(f"dde: expected a tauctl.dde.DDE, got {type(dde).__name__}")
+    bal = _balanced(dde.merged())
+    ev = _Evaluator(bal)
+    n = bal.n
+    tau_max = bal.tau_max
+    if count is not None and (int(count) != count or count < 1):
+        raise ModelError(f"count: expected an integer >= 1, got {count!r}")
+    if min_re is None:
+        min_re = _default_line(bal, ev, 10 if count is None else int(count))
+    min_re = float(min_re)
+    if not np.isfinite(min_re):
+        raise ModelError(f"min_re: expected a finite number, got {min_re!r}")
+
+    ybound = root_bound(bal, min_re)
+    if not np.isfinite(ybound) or ybound * tau_max > max_bound_tau:
+        raise ModelError(
+            f"min_re: {min_re:g} is too far left for this system (root modulus bound "
+            f"{ybound:.3g}, tau_max {tau_max:g}); move it right"
+        )
+    if tau_max == 0.0:
+        nlist = [0]
+    else:
+        n0 = int(np.ceil(0.65 * ybound * tau_max)) + 16
+        nlist = []
+        nn = n0
+        while n * (nn + 1) <= max_size:
+            nlist.append(nn)
+            nn = int(np.ceil(nn * 1.6))
+        if not nlist:
+            nlist = [max(4, max_size // n - 1)]
+    best: Spectrum | None = None
+    for N in nlist:
+        lam = ig_eigenvalues(bal, N) if N else np.linalg.eigvals(bal.undelayed()).astype(complex)
+        lam = lam[np.isfinite(lam)]
+        margin = 0.1 * max(1.0, ybound)
+        keep = (lam.real >= min_re - margin) & (np.abs(lam) <= 1.5 * ybound + 1.0)
+        seeds = lam[keep]
+        pts, _ = _newton(ev, seeds)
+        ok_pts = np.isfinite(pts)
+        pts = pts[ok_pts]
+        # Drop points that are not roots (Newton that wandered): backward error test.
+        good = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
+        pts = pts[good]
+        inside = pts[pts.real >= min_re - margin]
+        guards = np.concatenate([pts[pts.real < min_re - margin], lam[~keep][:200]])
+        roots = _analyse(ev, inside, guards, group_rtol, cluster_rtol)
+        roots = _symmetrise(roots)
+        x_left = _left_edge(min_re, roots, ybound)
+        yb = root_bound(bal, x_left)
+        yb_edge = 1.02 * yb + 1.0 / max(tau_max, 1e-12) * 0.0 + 1e-6 * max(1.0, yb)
+        region = (x_left, max(yb_edge, x_left + 1.0), -yb_edge, yb_edge)
+        sel = [r for r in roots if r.re >= x_left and abs(r.im) <= yb_edge]
+        found = int(sum(r.multiplicity for r in sel))
+        nev0 = ev.count
+        try:
+            if region[1] <= region[0]:
+                cnt = 0
+            else:
+                corners = [
+                    complex(region[0], region[2]),
+                    complex(region[1], region[2]),
+                    complex(region[1], region[3]),
+                    complex(region[0], region[3]),
+                ]
+                cnt = _winding(ev, corners, _phase_step(bal, 2 * yb_edge))
+            note = ""
+        except _OnContour:
+            cnt, note = -1, "a root lies on the search boundary"
+        cert = Certificate(
+            region=tuple(float(v) for v in region),
+            min_re=min_re,
+            bound=float(yb),
+            count=int(cnt),
+            found=found,
+            ok=(cnt == found),
+            evaluations=ev.count - nev0,
+            note=note,
+        )
+        sel.sort(key=_sort_key)
+        if count is not None:
+            sel = sel[: int(count)]
+        spec = Spectrum(tuple(sel), cert, N, {"seeds": int(seeds.size)})
+        best = spec
+        if cert.ok:
+            break
+    assert best is not None
+    if not best.certificate.ok and not best.certificate.note:
+        object.__setattr__(
+            best.certificate,
+            "note",
+            f"argument principle counts {best.certificate.count} roots, "
+            f"{best.certificate.found} found (largest N tried: {best.N})",
+        )
+    return best
+
+
+def _left_edge(min_re: float, roots: list[Root], ybound: float) -> float:
+    """min_re, moved left into a root-free gap when a root is within 1e-6 * Y of the line."""
+    gap = 1e-6 * max(1.0, ybound)
+    res = sorted({r.re for r in roots})
+    x = min_re
+    for _ in range(100):
+        near = [v for v in res if abs(v - x) < gap]
+        if not near:
+            return x
+        x = min(near) - 2 * gap
+    return x
+
+
+def _default_line(bal: DDE, ev: _Evaluator, count: int) -> float:
+    """A line just below the count-th rightmost root (from a moderate discretisation)."""
+    tau = bal.tau_max
+    if tau == 0.0:
+        lam = np.linalg.eigvals(bal.undelayed())
+    else:
+        nn = max(24, min(200, (1600 // bal.n) - 1))
+        nn = min(nn, max(24, 8 * count // max(1, bal.n) + 24))
+        lam = ig_eigenvalues(bal, nn)
+        lam = lam[np.isfinite(lam)]
+        # keep reasonably resolved eigenvalues (|s| tau well inside the resolved band)
+        lam = lam[np.abs(lam) * tau < 0.5 * nn]
+        pts, _ = _newton(ev, lam)
+        pts = pts[np.isfinite(pts)]
+        ok = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
+        lam = pts[ok] if np.any(ok) else lam
+        # Newton sends several seeds to one root: keep one point per root.
+        if lam.size:
+            keep = [0]
+            for i in range(1, lam.size):
+                tol = 1e-6 * max(1.0, abs(lam[i]))
+                if np.all(np.abs(lam[keep] - lam[i]) > tol):
+                    keep.append(i)
+            lam = lam[keep]
+    re = np.sort(np.unique(np.round(np.real(lam), 10)))[::-1]
+    if re.size == 0:
+        return -1.0
+    if lam.size <= count:
+        lo = re[-1]
+        return float(lo - max(1.0, abs(lo)) * 0.1)
+    # count roots (with conjugates) until `count` are included
+    vals = np.sort_complex(lam)[::-1]
+    order = np.argsort(-np.real(vals))
+    vals = vals[order]
+    k = min(count, vals.size) - 1
+    last = vals[k].real
+    below = vals.real[vals.real < last - 1e-9 * max(1.0, abs(last))]
+    nxt = below.max() if below.size else last - max(1.0, abs(last))
+    return float(0.5 * (last + nxt))

@@ -1,0 +1,153 @@
+/* tau_fblin.h — feedback linearisation of the flexible-joint arm (Ochoa-Ortega et al. 2019,
+ * Eqs. 35–40) and the full-state law on its coordinates (Eqs. 65–68).
+ *
+ * Plant (Eqs. 30–34), x = (x1, x2, x3, x4) = (theta1, theta1', theta2, theta2'):
+ *     x2' = -k1 x2 + k2 x3 + d V,   x4' = k1 x2 - k3 x3 - k4 sin(x1 + x3) - d V.
+ * With c = k2 - k3 (= -ks/J2), phi = x1 + x3, w = x2 + x4, the coordinates are (Eqs. 35–38)
+ *     z1 = h = phi                                   [rad]
+ *     z2 = h'  = w                                   [rad/s]
+ *     z3 = h'' = c x3 - k4 sin(phi)                  [rad/s^2]
+ *     z4 = h''' = c x4 - k4 cos(phi) w               [rad/s^3]
+ *     Lf4 = c (k1 x2 - k3 x3) + k4 sin(phi) (w^2 - c + k4 cos(phi)) - k4 c x3 cos(phi)  [rad/s^4]
+ *     b = Lg Lf3 h = -c d                            [rad/(V s^4)], a constant for this plant
+ * and the linearising output (Eq. 40, with the reference's 4th derivative as feed-forward so that
+ * e_z1'''' = u as in Eq. 41):  V = (u + ff - Lf4) / b.
+ *
+ * Fixed point. Every signal is Q31 of a full scale chosen per component (tau_fblin_scales_t),
+ * because the components span many orders of magnitude (Section 6.1 plant: |z3| ~ 1e3,
+ * |Lf4| ~ 1e7):
+ *     x1, x3, z1: P [rad]    x2, x4, z2: W [rad/s]    z3: Z3    z4: Z4    u, ff, Lf4: Z5
+ *     V: U [V] (the actuator full scale, so V is directly the actuator command).
+ * Since b is constant, the division is folded into the coefficients at design time: every
+ * coefficient of Lf4, and 1/b, is premultiplied (in double, by tau_fblin_cfg_design on the host)
+ * into a tau_gain_t that maps its Q31 factor directly to Q31 of U, so the step has no division
+ * and no intermediate narrowing of Lf4:
+ *     V = g_u (u + ff) + g_x2 x2 + g_x3 x3 + g_sw2 s w^2 + g_s s + g_sc s c + g_x3c x3 c
+ * summed exactly in 64 bits (each term <= 2^57, 8 terms), then clamped to +-v_max.
+ * sin/cos come from tau_trig (error <= TAU_TRIG_MAX_ERR_LSB); the products s w^2, s c, x3 c, c w
+ * are Q31 multiplies rounded half up.
+ * Error (tests/firmware/test_tau_fblin.c, against a float64 evaluation of Eqs. 35–40 on the
+ * same Q31 inputs, Section 6.1 plant and the default scales): z1, z2 exact; z3, z4 and V within
+ * TAU_FBLIN_MAX_ERR_LSB LSB of their own formats when not saturated.
+ * Overflow: z1 and z2 saturate (the angle uses the exact sum, so sin/cos stay right); z3, z4
+ * saturate to Q31 with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z3/Z4; V is clamped to +-v_max
+ * with TAU_STATUS_SAT_OUT. Nothing wraps.
+ */
+#ifndef TAU_FBLIN_H
+#define TAU_FBLIN_H
+
+#include <stdint.h>
+
+#include "tau/tau_err.h"
+#include "tau/tau_fixed.h"
+
+#define TAU_FBLIN_MAX_ERR_LSB 8 /* stated bound for z3, z4, V (LSB of each format) */
+
+/* Module status bits (bits 8..): which coordinate saturated this step. */
+#define TAU_FBLIN_STATUS_Z1 (1u << 8)
+#define TAU_FBLIN_STATUS_Z2 (1u << 9)
+#define TAU_FBLIN_STATUS_Z3 (1u << 10)
+#define TAU_FBLIN_STATUS_Z4 (1u << 11)
+
+typedef struct {
+    tau_gain_t ang;   /* Q31 of P -> Q31 angle in half-turns: P / pi */
+    tau_gain_t z3_x3; /* c P / Z3 */
+    tau_gain_t z3_s;  /* -k4 / Z3 */
+    tau_gain_t z4_x4; /* c W / Z4 */
+    tau_gain_t z4_cw; /* -k4 W / Z4 */
+    tau_gain_t v_u;   /* Z5 / (b U), on u + ff */
+    tau_gain_t v_x2;  /* -c k1 W / (b U) */
+    tau_gain_t v_x3;  /* c k3 P / (b U) */
+    tau_gain_t v_sw2; /* -k4 W^2 / (b U), on sin * w^2 (Q31 of W^2) */
+    tau_gain_t v_s;   /* k4 c / (b U) */
+    tau_gain_t v_sc;  /* -k4^2 / (b U), on sin * cos */
+    tau_gain_t v_x3c; /* k4 c P / (b U), on x3 * cos (Q31 of P) */
+    tau_q31_t v_max;  /* output clamp [Q31 of U], > 0 */
+} tau_fblin_cfg_t;
+
+typedef struct {
+    const tau_fblin_cfg_t *cfg;
+    tau_q31_t z[4];   /* coordinates of the last tau_fblin_coords() */
+    tau_q31_t sin_phi, cos_phi; /* Q31 */
+    tau_q31_t x2, x3; /* inputs kept for tau_fblin_output */
+    tau_q31_t w2;     /* w^2, Q31 of W^2 */
+    tau_q31_t v_raw;  /* V before the clamp (saturated to Q31) */
+    uint32_t status;  /* TAU_STATUS_* | TAU_FBLIN_STATUS_* since the last tau_fblin_coords() */
+} tau_fblin_t;
+
+/* Full-state law on the linearised coordinates (Eq. 65): u = -sum_i beta_i e_zi, in Z5. */
+typedef struct {
+    tau_gain_t beta[4]; /* beta_i Z_i / Z5 (Z_1 = P, Z_2 = W, Z_3, Z_4), accumulator gains */
+} tau_fblin_fs_cfg_t;
+
+/* TAU_OK, TAU_ERR_NULL, or TAU_ERR_RANGE (a gain with s < TAU_GAIN_ACC_SHIFT_MIN, v_max <= 0). */
+tau_err_t tau_fblin_cfg_check(const tau_fblin_cfg_t *cfg);
+
+/* Bind f to cfg (checked) and reset it. On error *f is unchanged. */
+tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg);
+
+/* Clear the cached coordinates and status. */
+void tau_fblin_reset(tau_fblin_t *f);
+
+/* z = (h, h', h'', h''') from x (Q31 in P, W, P, W); z in (P, W, Z3, Z4). Clears f->status
+ * first. z may be NULL (read f->z). */
+void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z);
+
+/* Linearising output V = (u + ff - Lf4(x)) / b for the x of the last tau_fblin_coords(); u and
+ * ff in Q31 of Z5; returns Q31 of U clamped to +-v_max (TAU_STATUS_SAT_OUT). */
+tau_q31_t tau_fblin_output(tau_fblin_t *f, tau_q31_t u, tau_q31_t ff);
+
+/* TAU_OK, TAU_ERR_NULL, or TAU_ERR_RANGE (a gain not valid for tau_gain_term). */
+tau_err_t tau_fblin_fs_check(const tau_fblin_fs_cfg_t *cfg);
+
+/* u = -sum beta_i e_i for e = z - z* (Q31 in P, W, Z3, Z4); Q31 of Z5, saturated with
+ * TAU_STATUS_SAT_ACC ORed into *status. */
+tau_q31_t tau_fblin_fs_law(const tau_fblin_fs_cfg_t *cfg, const tau_q31_t e[4], uint32_t *status);
+
+/* ------------------------------------------------------------------ host/test design (double)
+ * Not for the step path (the Cortex-M4 image must not call these). */
+
+typedef struct {
+    double k1; /* kappa1 = km^2 N^2 / (J1 Rm) [1/s] */
+    double k2; /* kappa2 = ks / J1 [1/s^2] */
+    double k3; /* kappa3 = ks (J1 + J2) / (J1 J2) [1/s^2] */
+    double k4; /* kappa4 = m g l / (2 J2) [1/s^2] */
+    double d;  /* delta = km N / (J1 Rm) [rad/(V s^2)] */
+} tau_fblin_plant_t;
+
+typedef struct {
+    double pos; /* P: full scale of x1, x3, z1 [rad] */
+    double vel; /* W: full scale of x2, x4, z2 [rad/s] */
+    double z3;  /* Z3 [rad/s^2] */
+    double z4;  /* Z4 [rad/s^3] */
+    double u;   /* Z5: full scale of u, ff and Lf4 [rad/s^4] */
+    double out; /* U: actuator full scale [V] */
+} tau_fblin_scales_t;
+
+/* Eq. (32) from the physical parameters: inertias J1, J2 [kg m^2], arm mass m [kg], length l [m],
+ * gravity g [m/s^2], spring ks [N m/rad], pulley ratio N, torque constant km [N m/A], armature
+ * resistance Rm [ohm]. TAU_ERR_RANGE for a non-positive inertia, ks, km or Rm. */
+tau_err_t tau_fblin_plant_from_physical(double J1, double J2, double m, double l, double g,
+                                        double ks, double N, double km, double Rm,
+                                        tau_fblin_plant_t *p);
+
+/* The Section 6.1 plant (l = 0.5 m, m = 0.1633 kg, J1 = 0.0136, J2 = 0.002405 kg m^2,
+ * ks = 4 N m/rad, N = 16, km = 0.0724 N m/A, Rm = 2.983 ohm, g = 9.81 m/s^2). */
+void tau_fblin_plant_default(tau_fblin_plant_t *p);
+
+/* Default scales for that plant: P = 8 rad, W = 64 rad/s, Z3 = 2^14, Z4 = 2^18, Z5 = 2^25, U = 24 V. */
+void tau_fblin_scales_default(tau_fblin_scales_t *s);
+
+/* Quantise the coefficients for plant p at scales s, clamp |V| <= v_max [V]. TAU_ERR_RANGE if
+ * b = 0 or a coefficient does not fit an accumulator gain (choose larger scales). */
+tau_err_t tau_fblin_cfg_design(const tau_fblin_plant_t *p, const tau_fblin_scales_t *s,
+                               double v_max, tau_fblin_cfg_t *cfg);
+
+/* FS gains from beta (Eq. 65, physical units 1/s^4, 1/s^3, 1/s^2, 1/s) at scales s. */
+tau_err_t tau_fblin_fs_design(const double beta[4], const tau_fblin_scales_t *s,
+                              tau_fblin_fs_cfg_t *cfg);
+
+/* Eq. (68): beta for (s^2 + 2 zeta omega s + omega^2)^2, omega [rad/s]. */
+void tau_fblin_fs_beta(double zeta, double omega, double beta[4]);
+
+#endif /* TAU_FBLIN_H */

@@ -7,7 +7,8 @@ finite, delays finite and >= 0) and stored as read-only float arrays.
 Constructors:
 
 - ``DDE(A0, delays=[(tau, A), ...])`` directly;
-- :meth:`DDE.from_state_space` for x' = A x + B u with delayed state feedback u = sum_k Kk x(t - tau_k);
+- :meth:`DDE.from_state_space` for x' = A x + B u with delayed state feedback
+  u = sum_k Kk x(t - tau_k);
 - :meth:`DDE.from_mechanical` for M q'' + C q' + K q = B u with delayed feedback
   u = sum_k (Gq_k q(t - tau_k) + Gv_k q'(t - tau_k)), the form of the four papers' closed loops.
 
@@ -38,7 +39,9 @@ def _as_matrix(value: object, name: str, n: int | None = None) -> np.ndarray:
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
         raise ModelError(f"{name}: expected a non-empty square matrix, got shape {arr.shape}")
     if n is not None and arr.shape[0] != n:
-        raise ModelError(f"{name}: expected a {n}x{n} matrix (the size of A0), got shape {arr.shape}")
+        raise ModelError(
+            f"{name}: expected a {n}x{n} matrix (the size of A0), got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ModelError(f"{name}: expected finite entries, got {arr.tolist()!r}")
     arr.setflags(write=False)
@@ -176,7 +179,9 @@ class DDE:
         """The similar system T^-1 A_k T (same spectrum), for balancing or coordinate changes."""
         t = np.asarray(t, dtype=float)
         ti = np.linalg.inv(t)
-        return DDE(ti @ self.A0 @ t, tuple((tau, ti @ a @ t) for tau, a in self.delays), self.labels)
+        return DDE(
+            ti @ self.A0 @ t, tuple((tau, ti @ a @ t) for tau, a in self.delays), self.labels
+        )
 
     def merged(self) -> DDE:
         """The same system with equal delays summed and zero delays folded into A0."""
@@ -299,7 +304,9 @@ def _input_matrix(value: object, name: str, n: int) -> np.ndarray:
     try:
         b = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ModelError(f"{name}: expected a real {n}-vector or {n}xm matrix, got {value!r}") from exc
+        raise ModelError(
+            f"{name}: expected a real {n}-vector or {n}xm matrix, got {value!r}"
+        ) from exc
     if b.ndim == 0 and n == 1:
         b = b.reshape(1, 1)
     if b.ndim == 1:

@@ -35,6 +35,7 @@ not interval arithmetic.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from math import comb
 
 import numpy as np
 import scipy.linalg
@@ -81,6 +82,10 @@ class Root:
         Radius of that circle [1/s].
     spread : float
         Largest distance of the cluster's individual roots from ``value`` [1/s] (0 if simple).
+    distance : float
+        For a multiple root: the smallest relative change of the system's nonzero entries and
+        delays that makes the cluster one exact m-fold root (0 for a simple root). A designed
+        triple root whose parameters were rounded to 7 digits has distance ~1e-6.
     """
 
     value: complex
@@ -90,6 +95,7 @@ class Root:
     confirmed: bool = False
     radius: float = 0.0
     spread: float = 0.0
+    distance: float = 0.0
 
     @property
     def re(self) -> float:
@@ -109,6 +115,7 @@ class Root:
             "confirmed": bool(self.confirmed),
             "radius": float(self.radius),
             "spread": float(self.spread),
+            "distance": float(self.distance),
         }
 
 
@@ -195,10 +202,24 @@ class _Evaluator:
     """Batched Delta(s), Delta'(s) and derived quantities for one (balanced) DDE."""
 
     def __init__(self, dde: DDE) -> None:
-        self.n = dde.n
-        self.a0 = np.asarray(dde.A0, dtype=float)
-        self.taus = np.array([t for t, _ in dde.delays], dtype=float)
-        self.mats = np.array([a for _, a in dde.delays], dtype=float).reshape(-1, self.n, self.n)
+        n = dde.n
+        self._init(
+            np.asarray(dde.A0, dtype=float),
+            np.array([t for t, _ in dde.delays], dtype=float),
+            np.array([a for _, a in dde.delays], dtype=float).reshape(-1, n, n),
+        )
+
+    @classmethod
+    def from_arrays(cls, a0: np.ndarray, taus: np.ndarray, mats: np.ndarray) -> _Evaluator:
+        obj = cls.__new__(cls)
+        obj._init(a0, taus, mats)
+        return obj
+
+    def _init(self, a0: np.ndarray, taus: np.ndarray, mats: np.ndarray) -> None:
+        self.n = a0.shape[0]
+        self.a0 = a0
+        self.taus = taus
+        self.mats = mats
         self.eye = np.eye(self.n)
         self.norm0 = float(np.linalg.norm(self.a0, 2))
         self.normk = np.array([np.linalg.norm(a, 2) for a in self.mats])
@@ -228,7 +249,14 @@ class _Evaluator:
         try:
             x = np.linalg.solve(d, dp)
         except np.linalg.LinAlgError:
-            x = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(d, dp)])
+            # An exactly singular Delta (s is a root to the last bit): f'/f is infinite there.
+            out = np.empty(d.shape[0], dtype=complex)
+            for i, (a, b) in enumerate(zip(d, dp, strict=True)):
+                try:
+                    out[i] = np.trace(np.linalg.solve(a, b))
+                except np.linalg.LinAlgError:
+                    out[i] = np.inf
+            return out
         return np.trace(x, axis1=1, axis2=2)
 
     def phase(self, s: np.ndarray) -> np.ndarray:
@@ -354,7 +382,11 @@ def _newton(ev: _Evaluator, seeds: np.ndarray, maxit: int = 60) -> tuple[np.ndar
         step[wild] *= 10.0 * last[idx][wild] / mag[wild]
         s[idx] = s[idx] - step
         tiny = mag <= 4.0 * _EPS * np.maximum(1.0, np.abs(s[idx]))
-        stall = np.isfinite(last[idx]) & (mag >= last[idx]) & (mag < 1e-6 * np.maximum(1.0, np.abs(s[idx])))
+        stall = (
+            np.isfinite(last[idx])
+            & (mag >= last[idx])
+            & (mag < 1e-6 * np.maximum(1.0, np.abs(s[idx])))
+        )
         done = bad | tiny | stall
         last[idx] = mag
         active[idx[done]] = False
@@ -379,8 +411,14 @@ def refine_root(dde: DDE, s0: complex, multiplicity: int = 1, maxit: int = 60) -
 
 # ---------------------------------------------------------------------------- contour counts
 def _disk_moments(
-    ev: _Evaluator, c: complex, r: float, kmax: int, m0: int = 32, mmax: int = 8192
-) -> tuple[np.ndarray, bool]:
+    ev: _Evaluator,
+    c: complex,
+    r: float,
+    kmax: int,
+    m0: int = 32,
+    mmax: int = 8192,
+    with_points: bool = False,
+):
     """p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds for k = 0..kmax (trapezoid)."""
     prev = None
     m = m0
@@ -390,18 +428,30 @@ def _disk_moments(
         with np.errstate(all="ignore"):
             g = ev.logderiv(c + r * w)
         if not np.all(np.isfinite(g)):
-            return np.full(kmax + 1, np.nan, dtype=complex), False
+            bad = np.full(kmax + 1, np.nan, dtype=complex)
+            return (bad, False, m) if with_points else (bad, False)
         base = r * w * g
         p = np.array([np.mean(base * w**k) for k in range(kmax + 1)])
         if prev is not None:
             err = np.max(np.abs(p - prev))
-            near = abs(p[0].real - round(p[0].real)) < 1e-6 and abs(p[0].imag) < 1e-6
-            if err < 1e-11 * max(1.0, np.max(np.abs(p))) and near:
-                return p, True
+            near = abs(p[0].real - round(p[0].real)) < 1e-3 and abs(p[0].imag) < 1e-3
+            if err < 1e-9 * max(1.0, np.max(np.abs(p))) and near:
+                return (p, True, m) if with_points else (p, True)
         if m >= mmax:
-            return p, False
+            return (p, False, m) if with_points else (p, False)
         prev = p
         m *= 2
+
+
+def _trapezoid_moments(
+    ev: _Evaluator, c: complex, r: float, kmax: int, m: int, offset: float
+) -> np.ndarray:
+    theta = 2.0 * np.pi * (np.arange(m) + offset) / m
+    w = np.exp(1j * theta)
+    with np.errstate(all="ignore"):
+        g = ev.logderiv(c + r * w)
+    base = r * w * g
+    return np.array([np.mean(base * w**k) for k in range(kmax + 1)])
 
 
 def disk_moments(dde: DDE, center: complex, radius: float, kmax: int = 1) -> np.ndarray:
@@ -431,7 +481,7 @@ class _OnContour(Exception):
 def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
     """Winding number of det Delta around the closed polygon through ``corners``."""
     total = 0.0
-    for a, b in zip(corners, corners[1:] + corners[:1]):
+    for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
         length = abs(b - a)
         k = max(16, int(np.ceil(length / h0)))
         t = np.linspace(0.0, 1.0, k + 1)
@@ -525,69 +575,241 @@ def _hankel_roots(p: np.ndarray, m: int) -> np.ndarray:
     return scipy.linalg.eigvals(h1, h0)
 
 
+def _moments_to_centered(p: np.ndarray, m: int) -> tuple[complex, np.ndarray]:
+    """Mean mu = p_1/m and centred power sums Q_k = sum (w_i - mu)^k, k = 0..m."""
+    mu = p[1] / m
+    q = np.zeros(m + 1, dtype=complex)
+    for k in range(m + 1):
+        q[k] = sum(comb(k, j) * p[j] * (-mu) ** (k - j) for j in range(k + 1))
+    return mu, q
+
+
+class _Params:
+    """The structured parameters of a DDE: nonzero matrix entries and the delays (relative)."""
+
+    def __init__(self, ev: _Evaluator) -> None:
+        self.a0 = ev.a0.copy()
+        self.mats = ev.mats.copy()
+        self.taus = ev.taus.copy()
+        self.i0 = np.argwhere(self.a0 != 0.0)
+        self.ik = np.argwhere(self.mats != 0.0)
+        self.it = np.flatnonzero(self.taus != 0.0)
+
+    @property
+    def size(self) -> int:
+        return len(self.i0) + len(self.ik) + len(self.it)
+
+    def perturbed(self, rel: np.ndarray) -> _Evaluator:
+        a0, mats, taus = self.a0.copy(), self.mats.copy(), self.taus.copy()
+        k = 0
+        for i, j in self.i0:
+            a0[i, j] *= 1.0 + rel[k]
+            k += 1
+        for d, i, j in self.ik:
+            mats[d, i, j] *= 1.0 + rel[k]
+            k += 1
+        for d in self.it:
+            taus[d] *= 1.0 + rel[k]
+            k += 1
+        return _Evaluator.from_arrays(a0, taus, mats)
+
+    def jacobian_h(self, ev: _Evaluator, s: np.ndarray, dinv: np.ndarray) -> np.ndarray:
+        """h_theta(s) = trace(Delta^-1 dDelta/d theta) for each relative parameter theta."""
+        cols = []
+        e = np.exp(-np.outer(s, ev.taus)) if ev.taus.size else np.zeros((s.size, 0))
+        for i, j in self.i0:
+            cols.append(-ev.a0[i, j] * dinv[:, j, i])
+        for d, i, j in self.ik:
+            cols.append(-ev.mats[d, i, j] * e[:, d] * dinv[:, j, i])
+        for d in self.it:
+            tr = np.einsum("pij,ji->p", dinv, ev.mats[d])
+            cols.append(ev.taus[d] * s * e[:, d] * tr)
+        return np.array(cols).T  # (points, params)
+
+
+def _structured_distance(ev: _Evaluator, c: complex, r: float, m: int, npts: int) -> float:
+    """Smallest relative perturbation of the nonzero entries and delays making the m roots inside
+    |s - c| = r one exact m-fold root (Gauss-Newton on the centred power sums Q_2..Q_m).
+
+    dP_k/d theta = -k mean(w^k h_theta) follows from P_k = (1/2 pi i) oint w^k (log det)' ds by
+    parts. Returns inf when Gauss-Newton does not converge.
+    """
+    par = _Params(ev)
+    if par.size == 0:
+        return float("inf")
+    total = np.zeros(par.size)
+    cur = ev
+    theta = 2.0 * np.pi * (np.arange(npts) + 0.5) / npts
+    w = np.exp(1j * theta)
+    s = c + r * w
+    last = np.inf
+    for _ in range(8):
+        d = cur.delta(s)
+        dp = cur.ddelta(s)
+        try:
+            dinv = np.linalg.inv(d)
+        except np.linalg.LinAlgError:
+            return float("inf")
+        g = np.einsum("pij,pji->p", dinv, dp)
+        p = np.array([np.mean(r * w * g * w**k) for k in range(m + 1)])
+        if abs(p[0] - m) > 1e-3:
+            return float("inf")
+        h = par.jacobian_h(cur, s, dinv)
+        dpk = np.array([-k * np.mean((w**k)[:, None] * h, axis=0) for k in range(m + 1)])
+        mu, q = _moments_to_centered(p, m)
+        dmu = dpk[1] / m
+        dq = np.zeros((m + 1, par.size), dtype=complex)
+        for k in range(m + 1):
+            for j in range(k + 1):
+                dq[k] += comb(k, j) * dpk[j] * (-mu) ** (k - j)
+                if k - j > 0:
+                    dq[k] += comb(k, j) * p[j] * (k - j) * (-mu) ** (k - j - 1) * (-dmu)
+        res = q[2:]
+        jac = dq[2:]
+        a = np.vstack([jac.real, jac.imag])
+        b = -np.concatenate([res.real, res.imag])
+        step, *_ = np.linalg.lstsq(a, b, rcond=None)
+        total = (1.0 + total) * (1.0 + step) - 1.0
+        size = float(np.max(np.abs(step)))
+        if not np.isfinite(size) or np.max(np.abs(total)) > 1e-1:
+            return float("inf")
+        cur = par.perturbed(total)
+        if size <= 1e-3 * max(np.max(np.abs(total)), 1e-300) or size < 1e-15:
+            break
+        if size > 0.5 * last:
+            # not contracting: the cluster is not near an m-fold root of the structure
+            if size > 1e-10:
+                return float("inf")
+            break
+        last = size
+    return float(np.max(np.abs(total)))
+
+
 def _analyse(
     ev: _Evaluator,
     points: np.ndarray,
-    guards: np.ndarray,
-    group_rtol: float,
-    cluster_rtol: float,
+    xmin: float,
+    cand_rtol: float,
+    multiple_tol: float,
 ) -> list[Root]:
     """Turn refined Newton points into confirmed roots (clusters resolved by disk moments)."""
     if points.size == 0:
         return []
+    # One point per root first (several seeds often converge to one simple root).
     scale = np.maximum(1.0, np.abs(points))
-    groups = _linkage(points, group_rtol * scale)
+    groups = _linkage(points, cand_rtol * scale)
     roots: list[Root] = []
-    allpts = np.concatenate([points, guards])
     for g in groups:
         gp = points[g]
         c = complex(np.mean(gp))
+        if c.real < xmin:
+            continue
         spread_n = float(np.max(np.abs(gp - c)))
-        others = np.delete(allpts, g)
-        others = others[np.abs(others - c) > 2.0 * spread_n + 1e-300]
+        others = np.delete(points, g)
         d_other = float(np.min(np.abs(others - c))) if others.size else np.inf
-        r_want = max(20.0 * spread_n, group_rtol * max(1.0, abs(c)))
-        r = min(0.45 * d_other, r_want)
-        if r <= spread_n:
-            r = 0.5 * (spread_n + 0.5 * d_other) if np.isfinite(d_other) else 2 * spread_n
-        p, ok = _disk_moments(ev, c, r, 1)
-        if not ok:
-            r *= 0.7
-            p, ok = _disk_moments(ev, c, r, 1)
-        if not ok:
-            continue
-        m = int(round(p[0].real))
-        if m <= 0:
-            continue
-        if m > 1:
-            p, ok2 = _disk_moments(ev, c, r, 2 * m - 1)
-            ok = ok and ok2
-        w = _hankel_roots(p, m)
-        pts = c + r * w
-        sub = _linkage(pts, cluster_rtol * np.maximum(1.0, np.abs(pts)))
-        if len(sub) == 1:
-            mean = c + r * p[1] / p[0]
-            spread = float(np.max(np.abs(pts - mean))) if m > 1 else 0.0
-            if m == 1:
-                mean = _polish(ev, mean)
-            roots.append(_make_root(ev, mean, m, ok, r, spread))
-            continue
-        for sg in sub:
-            sp = pts[sg]
-            mean = complex(np.mean(sp))
-            rest = np.delete(pts, sg)
-            rr = 0.45 * float(np.min(np.abs(rest - mean)))
-            if len(sg) == 1:
-                mean = _polish(ev, mean)
-                spread = 0.0
-            else:
-                spread = float(np.max(np.abs(sp - mean)))
-            q, okq = _disk_moments(ev, mean, rr, 1)
-            conf = okq and int(round(q[0].real)) == len(sg)
-            if okq and len(sg) > 1 and conf:
-                mean = mean + rr * q[1] / q[0]
-            roots.append(_make_root(ev, mean, len(sg), conf, rr, spread))
+        if np.isfinite(d_other):
+            r = 0.4 * d_other
+        else:
+            r = 0.5 * max(1.0, abs(c), 4.0 * spread_n)
+        if r <= 1.5 * spread_n:
+            r = 0.5 * (spread_n + d_other)
+        roots.extend(_resolve(ev, c, r, multiple_tol, depth=0))
     return roots
+
+
+def _resolve(ev: _Evaluator, c: complex, r: float, multiple_tol: float, depth: int) -> list[Root]:
+    p, ok = _disk_moments(ev, c, r, 1)
+    if not ok:
+        r *= 0.8
+        p, ok = _disk_moments(ev, c, r, 1)
+    if not np.all(np.isfinite(p)):
+        return []
+    m = int(round(p[0].real))
+    if m <= 0:
+        return []
+    if m == 1:
+        s = _polish(ev, c + r * p[1])
+        return [_make_root(ev, s, 1, ok, r, 0.0, 0.0)]
+    p, ok2, npts = _disk_moments(ev, c, r, 2 * m - 1, with_points=True)
+    ok = ok and ok2
+    # Refine on twice the converged grid, and again on the grid rotated by half a step: the
+    # difference is the rounding noise of the moments.
+    npts = 2 * npts
+    pa = _trapezoid_moments(ev, c, r, 2 * m - 1, npts, 0.0)
+    pb = _trapezoid_moments(ev, c, r, 2 * m - 1, npts, 0.5)
+    if np.all(np.isfinite(pa)) and np.all(np.isfinite(pb)):
+        p = 0.5 * (pa + pb)
+    mean = c + r * p[1] / p[0]
+    # Size of the deviations from the mean, from the centred power sums (well defined even for
+    # an exact m-fold root, where the Hankel pencil is singular).
+    _, q = _moments_to_centered(p, m)
+    _, qa = _moments_to_centered(pa, m)
+    _, qb = _moments_to_centered(pb, m)
+    noise = np.abs(qa - qb) + 64 * _EPS * np.max(np.abs(p))
+    spread = float(r * max(abs(q[k] / m) ** (1.0 / k) for k in range(2, m + 1)))
+    if np.all(np.abs(q[2:]) <= 100.0 * noise[2:]):
+        # Indistinguishable from an exact m-fold root at working precision.
+        return [_make_root(ev, mean, m, ok, r, spread, 0.0)]
+    eta = _structured_distance(ev, c, r, m, max(npts, 128))
+    if eta <= multiple_tol or depth > 6:
+        return [_make_root(ev, mean, m, ok, r, spread, eta)]
+    with np.errstate(all="ignore"):
+        pts = c + r * _hankel_roots(p, m)
+    if not np.all(np.isfinite(pts)):
+        return [_make_root(ev, mean, m, ok, r, spread, eta)]
+    # Not one multiple root: cut the longest edge of the minimum spanning tree and recurse.
+    left, right = _split(pts)
+    out: list[Root] = []
+    for part, rest in ((left, right), (right, left)):
+        sub = pts[part]
+        cc = complex(np.mean(sub))
+        sp = float(np.max(np.abs(sub - cc)))
+        dd = float(np.min(np.abs(pts[rest][:, None] - sub[None, :])))
+        rr = (
+            min(0.5 * dd + sp, r - abs(cc - c))
+            if len(part) > 1
+            else 0.4 * float(np.min(np.abs(pts[rest] - cc)))
+        )
+        rr = max(rr, 1.5 * sp)
+        out.extend(_resolve(ev, cc, rr, multiple_tol, depth + 1))
+    return out
+
+
+def _split(pts: np.ndarray) -> tuple[list[int], list[int]]:
+    """Two groups: cut the longest edge of the minimum spanning tree of the points."""
+    n = pts.size
+    dist = np.abs(pts[:, None] - pts[None, :])
+    in_tree = [0]
+    edges = []
+    best = dist[0].copy()
+    parent = np.zeros(n, dtype=int)
+    best[0] = np.inf
+    for _ in range(n - 1):
+        cand = [i for i in range(n) if i not in in_tree]
+        j = min(cand, key=lambda i: best[i])
+        edges.append((best[j], parent[j], j))
+        in_tree.append(j)
+        for i in range(n):
+            if i not in in_tree and dist[j, i] < best[i]:
+                best[i] = dist[j, i]
+                parent[i] = j
+    edges.sort()
+    edges = edges[:-1]  # drop the longest
+    adj: dict[int, list[int]] = {i: [] for i in range(n)}
+    for _, a, b in edges:
+        adj[a].append(b)
+        adj[b].append(a)
+    seen = {0}
+    stack = [0]
+    while stack:
+        v = stack.pop()
+        for u in adj[v]:
+            if u not in seen:
+                seen.add(u)
+                stack.append(u)
+    left = sorted(seen)
+    right = [i for i in range(n) if i not in seen]
+    return left, right
 
 
 def _polish(ev: _Evaluator, s: complex) -> complex:
@@ -604,7 +826,9 @@ def _polish(ev: _Evaluator, s: complex) -> complex:
     return best
 
 
-def _make_root(ev: _Evaluator, s: complex, m: int, ok: bool, r: float, spread: float) -> Root:
+def _make_root(
+    ev: _Evaluator, s: complex, m: int, ok: bool, r: float, spread: float, eta: float
+) -> Root:
     s = complex(s)
     if abs(s.imag) <= 1e-13 * max(1.0, abs(s)) * max(1, m):
         s = complex(s.real, 0.0)
@@ -616,6 +840,7 @@ def _make_root(ev: _Evaluator, s: complex, m: int, ok: bool, r: float, spread: f
         confirmed=bool(ok),
         radius=float(r),
         spread=float(spread),
+        distance=float(eta),
     )
 
 
@@ -650,6 +875,7 @@ def _symmetrise(roots: list[Root]) -> list[Root]:
                 confirmed=r.confirmed and other.confirmed,
                 radius=min(r.radius, other.radius),
                 spread=max(r.spread, other.spread),
+                distance=max(r.distance, other.distance),
             )
             out.append(Root(v, **kw))
             out.append(Root(v.conjugate(), **kw))
@@ -667,8 +893,8 @@ def rightmost_roots(
     min_re: float | None = None,
     count: int | None = None,
     *,
-    group_rtol: float = 1e-3,
-    cluster_rtol: float = 1e-6,
+    cand_rtol: float = 0.05,
+    multiple_tol: float = 1e-5,
     max_size: int = 1600,
     max_bound_tau: float = 4000.0,
 ) -> Spectrum:
@@ -682,15 +908,17 @@ def rightmost_roots(
         Search line [1/s]. When omitted, the line is placed in the gap below the ``count``-th
         rightmost root (count defaults to 10).
     count : int, optional
-        Return at most this many roots (rightmost first). The certificate still covers the
-        whole region.
-    group_rtol : float
-        Newton points within group_rtol * max(1, |s|) are analysed on one circle.
-    cluster_rtol : float
-        Roots within cluster_rtol * max(1, |s|) of each other are reported as one root with
-        multiplicity (cluster mean). The default, 1e-6, is well above the rounding-induced
-        splitting of an exact triple root (about 1e-8 relative on the circle) and far below any
-        physically distinct pair.
+        Return the rightmost roots until their multiplicities add up to ``count`` (a conjugate
+        pair is never cut). The certificate still covers the whole region.
+    cand_rtol : float
+        Newton points within cand_rtol * max(1, |s|) of each other are analysed together on one
+        circle (argument-principle count, moments, Hankel pencil).
+    multiple_tol : float
+        A cluster of m roots is reported as one root of multiplicity m (value = cluster mean) when
+        a relative change of at most multiple_tol in the nonzero entries and delays makes it an
+        exact m-fold root (:attr:`Root.distance`); otherwise its roots are reported separately.
+        The default 1e-5 accepts a designed multiple root whose parameters are rounded to 6-7
+        significant digits and separates any physically distinct pair.
     max_size : int
         Largest n (N + 1) for the discretisation.
     max_bound_tau : float
@@ -751,9 +979,7 @@ def rightmost_roots(
         # Drop points that are not roots (Newton that wandered): backward error test.
         good = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
         pts = pts[good]
-        inside = pts[pts.real >= min_re - margin]
-        guards = np.concatenate([pts[pts.real < min_re - margin], lam[~keep][:200]])
-        roots = _analyse(ev, inside, guards, group_rtol, cluster_rtol)
+        roots = _analyse(ev, pts, min_re - margin, cand_rtol, multiple_tol)
         roots = _symmetrise(roots)
         x_left = _left_edge(min_re, roots, ybound)
         yb = root_bound(bal, x_left)
@@ -788,7 +1014,7 @@ def rightmost_roots(
         )
         sel.sort(key=_sort_key)
         if count is not None:
-            sel = sel[: int(count)]
+            sel = _first(sel, int(count))
         spec = Spectrum(tuple(sel), cert, N, {"seeds": int(seeds.size)})
         best = spec
         if cert.ok:
@@ -802,6 +1028,21 @@ def rightmost_roots(
             f"{best.certificate.found} found (largest N tried: {best.N})",
         )
     return best
+
+
+def _first(roots: list[Root], count: int) -> list[Root]:
+    """Leading roots whose multiplicities add up to at least ``count`` (pairs kept whole)."""
+    out: list[Root] = []
+    total = 0
+    for r in roots:
+        if total >= count:
+            last = out[-1]
+            pair = abs(r.value - last.value.conjugate()) <= 1e-9 * max(1.0, abs(r.value))
+            if not (last.im != 0.0 and pair):
+                break
+        out.append(r)
+        total += r.multiplicity
+    return out
 
 
 def _left_edge(min_re: float, roots: list[Root], ybound: float) -> float:

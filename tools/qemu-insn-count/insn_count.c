@@ -1,0 +1,168 @@
+/* insn_count.c — a qemu TCG plugin that counts guest instructions executed in an address range.
+ *
+ * Usage (qemu-system-arm 7.2, plugin API version 1):
+ *   qemu-system-arm ... -plugin build/tools/libinsn_count.so,lo=0x100,hi=0x2000,mark=0x3001,out=f.txt
+ *
+ *   lo, hi  count instructions whose address a satisfies lo <= a < hi (default: everything);
+ *   mark    address of a "marker" instruction (Thumb bit ignored): each time it executes, the
+ *           plugin writes one line "mark <seq> <count>" with the running count, so the guest can
+ *           delimit the code it wants measured (the marker itself should lie outside [lo, hi));
+ *   out     file for the output (default: qemu's log, shown with `-d plugin`).
+ * At exit it writes "total <count>".
+ *
+ * Why a plugin: the count must include Thumb IT-block instructions whose condition fails, as the
+ * architecture counts them; qemu translates each of those as an instruction, and this plugin adds
+ * one per translated instruction in range with an inline counter, so they are included.
+ *
+ * Debian ships no qemu-plugin.h, so the handful of API declarations used here are written out
+ * below from the documented version-1 API. The plugin declares the API version it was written
+ * against; qemu refuses a plugin whose version it does not support.
+ */
+#include <inttypes.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ------------------------------------------------------------------ plugin API v1 (subset) */
+typedef uint64_t qemu_plugin_id_t;
+struct qemu_plugin_tb;
+struct qemu_plugin_insn;
+struct qemu_info_t_opaque; /* the install info is not used here */
+
+enum plugin_cb_flags { PLUGIN_CB_NO_REGS = 0 };
+enum plugin_inline_op { PLUGIN_INLINE_ADD_U64 = 0 };
+
+typedef void (*tb_trans_cb_t)(qemu_plugin_id_t id, struct qemu_plugin_tb *tb);
+typedef void (*vcpu_udata_cb_t)(unsigned int vcpu_index, void *userdata);
+typedef void (*udata_cb_t)(qemu_plugin_id_t id, void *userdata);
+
+void qemu_plugin_register_vcpu_tb_trans_cb(qemu_plugin_id_t id, tb_trans_cb_t cb);
+size_t qemu_plugin_tb_n_insns(const struct qemu_plugin_tb *tb);
+struct qemu_plugin_insn *qemu_plugin_tb_get_insn(const struct qemu_plugin_tb *tb, size_t idx);
+uint64_t qemu_plugin_insn_vaddr(const struct qemu_plugin_insn *insn);
+void qemu_plugin_register_vcpu_insn_exec_inline(struct qemu_plugin_insn *insn,
+                                                enum plugin_inline_op op, void *ptr,
+                                                uint64_t imm);
+void qemu_plugin_register_vcpu_insn_exec_cb(struct qemu_plugin_insn *insn, vcpu_udata_cb_t cb,
+                                            enum plugin_cb_flags flags, void *userdata);
+void qemu_plugin_register_atexit_cb(qemu_plugin_id_t id, udata_cb_t cb, void *userdata);
+void qemu_plugin_outs(const char *string);
+
+/* Exported to qemu. */
+__attribute__((visibility("default"))) extern int qemu_plugin_version;
+__attribute__((visibility("default"))) int qemu_plugin_version = 1;
+__attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t id,
+                                                               const struct qemu_info_t_opaque *info,
+                                                               int argc, char **argv);
+
+/* ------------------------------------------------------------------ state */
+static uint64_t range_lo = 0;
+static uint64_t range_hi = UINT64_MAX;
+static uint64_t mark_addr = UINT64_MAX; /* UINT64_MAX: no marker */
+static uint64_t count;                  /* instructions executed in range (one vCPU on M-profile) */
+static uint64_t mark_seq;
+static FILE *out_file;
+
+static void emit(const char *line)
+{
+    if (out_file != NULL) {
+        fputs(line, out_file);
+    } else {
+        qemu_plugin_outs(line);
+    }
+}
+
+static void on_mark(unsigned int vcpu_index, void *userdata)
+{
+    (void)vcpu_index;
+    (void)userdata;
+    char line[64];
+    snprintf(line, sizeof line, "mark %" PRIu64 " %" PRIu64 "\n", mark_seq, count);
+    mark_seq++;
+    emit(line);
+}
+
+static void on_tb_trans(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
+{
+    (void)id;
+    size_t n = qemu_plugin_tb_n_insns(tb);
+    for (size_t i = 0; i < n; i++) {
+        struct qemu_plugin_insn *insn = qemu_plugin_tb_get_insn(tb, i);
+        uint64_t a = qemu_plugin_insn_vaddr(insn);
+        if (a >= range_lo && a < range_hi) {
+            qemu_plugin_register_vcpu_insn_exec_inline(insn, PLUGIN_INLINE_ADD_U64, &count, 1);
+        }
+        if (a == mark_addr) {
+            qemu_plugin_register_vcpu_insn_exec_cb(insn, on_mark, PLUGIN_CB_NO_REGS, NULL);
+        }
+    }
+}
+
+static void on_exit(qemu_plugin_id_t id, void *userdata)
+{
+    (void)id;
+    (void)userdata;
+    char line[64];
+    snprintf(line, sizeof line, "total %" PRIu64 "\n", count);
+    emit(line);
+    if (out_file != NULL) {
+        fclose(out_file);
+        out_file = NULL;
+    }
+}
+
+static bool parse_addr(const char *s, uint64_t *v)
+{
+    char *end;
+    unsigned long long x = strtoull(s, &end, 0);
+    if (*s == '\0' || *end != '\0') {
+        return false;
+    }
+    *v = (uint64_t)x;
+    return true;
+}
+
+int qemu_plugin_install(qemu_plugin_id_t id, const struct qemu_info_t_opaque *info, int argc,
+                        char **argv)
+{
+    (void)info;
+    for (int i = 0; i < argc; i++) {
+        const char *arg = argv[i];
+        const char *eq = strchr(arg, '=');
+        if (eq == NULL) {
+            fprintf(stderr, "insn_count: argument '%s' is not key=value\n", arg);
+            return -1;
+        }
+        size_t klen = (size_t)(eq - arg);
+        const char *val = eq + 1;
+        bool ok = true;
+        if (klen == 2 && strncmp(arg, "lo", 2) == 0) {
+            ok = parse_addr(val, &range_lo);
+        } else if (klen == 2 && strncmp(arg, "hi", 2) == 0) {
+            ok = parse_addr(val, &range_hi);
+        } else if (klen == 4 && strncmp(arg, "mark", 4) == 0) {
+            ok = parse_addr(val, &mark_addr);
+            mark_addr &= ~(uint64_t)1; /* Thumb function symbols carry bit 0 */
+        } else if (klen == 3 && strncmp(arg, "out", 3) == 0) {
+            out_file = fopen(val, "w");
+            ok = (out_file != NULL);
+        } else {
+            ok = false;
+        }
+        if (!ok) {
+            fprintf(stderr, "insn_count: bad argument '%s'\n", arg);
+            return -1;
+        }
+    }
+    if (range_lo >= range_hi) {
+        fprintf(stderr, "insn_count: empty range lo=0x%" PRIx64 " hi=0x%" PRIx64 "\n", range_lo,
+                range_hi);
+        return -1;
+    }
+    qemu_plugin_register_vcpu_tb_trans_cb(id, on_tb_trans);
+    qemu_plugin_register_atexit_cb(id, on_exit, NULL);
+    return 0;
+}

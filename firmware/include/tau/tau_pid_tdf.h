@@ -1,0 +1,119 @@
+/* tau_pid_tdf.h — PID plus time-delayed feedback (Gupta–Wang–Barry 2020, Eqs. 2–3):
+ *
+ *     u = −kp·α − kd·α̇ − ki·∫α dt + K0·(α(t−T) − α(t)),    α = y − r (Eq. 4: X − r)
+ *
+ * Sampled form, one call per period n (N = T·f_s samples):
+ *
+ *     α[n]  = y[n] − r[n]
+ *     d[n]  = y[n] − y[n−1]                       (derivative on the measurement: no kick on a
+ *     df[n] = df[n−1] + β·(d[n] − df[n−1])          setpoint step; β = 1 means no filter)
+ *     u*[n] = −(kp+K0)·α[n] − kd·df[n] + K0·α[n−N] + I[n]
+ *     u[n]  = clamp(u*[n], u_min, u_max)
+ *     I[n+1] = I[n] − ki·α[n]                      (forward Euler; I is the integral term)
+ *     anti-windup while u* is outside the limits:
+ *       CONDITIONAL: the increment is skipped when it would push u* further out;
+ *       BACKCALC:    I[n+1] = I[n] − ki·α[n] + kb·(u[n] − u*[n]).
+ *
+ * Gains are per sample: kd includes 1/T_s, ki includes T_s (the quantizer does this), so every
+ * gain maps a Q31 input to Q31 output units.
+ *
+ * Scaling
+ *   y, r, u, u_min, u_max: Q31 (y and r in one position full scale; u in the output full scale).
+ *   kp, kd, K0 (and kp+K0, formed at init) share one shift s in [TAU_GAIN_ACC_SHIFT_MIN,
+ *   TAU_PID_TDF_SHIFT_MAX]; ki has its own shift s_i in [s, 62] so that a small per-sample
+ *   integral gain keeps its precision; every nonzero gain needs |m| >= 2^23 (>= 24 significant
+ *   bits). |kp+K0| + |kd| + |K0| mantissas sum below TAU_PID_TDF_MANT_SUM_MAX.
+ *   The integrator holds Σ α exactly (int64, never rounded); its term ki·Σα is formed exactly in
+ *   96 bits each step, so the integral carries no accumulated rounding error. The output is the
+ *   exact sum rounded half up once and clamped: error <= 0.5 LSB plus the derivative filter's
+ *   rounding (see docs/fixed-point-controllers.md for the bound).
+ *   d_beta: Q31 in (0, 1]; TAU_Q31_MAX means "no filter" (df = d exactly).
+ *   kb: back-calculation gain per sample, Q31 in [0, 1].
+ *
+ * Bumpless gain change: tau_pid_tdf_set_cfg() swaps gains at a step boundary and rewrites the
+ * integrator so that the new gains give, on the last step's inputs, the same unclamped output
+ * u* as the old gains did: the next output starts from where the old law left it.
+ *
+ * Status bits (tau_pid_tdf_t.status, last step)
+ *   TAU_STATUS_SAT_OUT     u was clamped to u_min/u_max
+ *   TAU_STATUS_SAT_ACC     d = y[n] − y[n−1] or α saturated to the Q31 range
+ *   TAU_STATUS_SAT_INT     anti-windup acted (increment skipped or back-calculated) or the
+ *                          integrator reached its range limit
+ *   TAU_STATUS_DELAY_FILL  α[n−N] is still pre-fill history (0)
+ *   TAU_PID_TDF_STATUS_BUMPLESS  the integrator was rewritten by set_cfg before this step
+ */
+#ifndef TAU_PID_TDF_H
+#define TAU_PID_TDF_H
+
+#include <stdint.h>
+
+#include "tau/tau_delay.h"
+#include "tau/tau_err.h"
+#include "tau/tau_fixed.h"
+
+#define TAU_PID_TDF_AW_CONDITIONAL 0u /* conditional integration (clamping) */
+#define TAU_PID_TDF_AW_BACKCALC 1u    /* back-calculation with gain kb */
+
+#define TAU_PID_TDF_SHIFT_MAX 30 /* common shift of kp, kd, K0: the output range needs s <= 30 */
+#define TAU_PID_TDF_MANT_SUM_MAX ((uint32_t)1u << 31)
+
+#define TAU_PID_TDF_STATUS_BUMPLESS (1u << 8)
+
+typedef struct {
+    tau_gain_t kp;      /* proportional gain */
+    tau_gain_t kd;      /* derivative gain per sample (Kd / T_s, normalised) */
+    tau_gain_t ki;      /* integral gain per sample (Ki · T_s, normalised) */
+    tau_gain_t k0;      /* delayed-feedback gain K0 */
+    uint32_t delay;     /* T in samples, <= capacity − 1 */
+    tau_q31_t u_min, u_max; /* output limits, u_min <= u_max */
+    tau_q31_t d_beta;   /* derivative filter coefficient, Q31 in (0, 1]; TAU_Q31_MAX = none */
+    tau_q31_t kb;       /* back-calculation gain, Q31 in [0, 1] (BACKCALC only) */
+    uint8_t aw;         /* TAU_PID_TDF_AW_CONDITIONAL or TAU_PID_TDF_AW_BACKCALC */
+} tau_pid_tdf_cfg_t;
+
+/* State. Fields are private; read `status` only. */
+typedef struct {
+    const tau_pid_tdf_cfg_t *cfg;
+    int32_t m_p, m_d, m_0; /* −(kp+K0), −kd, K0 mantissas at shift sh */
+    uint32_t m_i;          /* |ki| mantissa (sign in i_neg) */
+    uint32_t i_mul, i_sh;  /* integrator readout: shift by (s_i − sh), see tau_pid_tdf.c */
+    uint8_t i_neg;         /* 1 when −ki < 0 */
+    int64_t rnd;
+    int64_t t_hi, t_lo;    /* accumulator thresholds of u_max, u_min */
+    uint32_t mul, sh;
+    tau_q31_t u_min, u_max;
+    tau_q31_t d_beta, kb;
+    uint8_t aw;
+    int64_t isum;          /* Σ α (exact) */
+    int64_t isum_max;      /* |isum| bound (range of the integral term) */
+    int64_t dfilt;         /* df in Q31.31 (int64) */
+    tau_q31_t y_prev;
+    uint8_t have_prev;
+    tau_delay_t delay;
+    uint32_t status;
+    uint32_t pending;      /* status bits to report at the next step */
+} tau_pid_tdf_t;
+
+/* Initialise over the caller-owned delay buffer buf[capacity] (power of two). Integrator,
+ * filter and history are 0; the first step after init/reset has d = 0.
+ * Errors (c unchanged): TAU_ERR_NULL; TAU_ERR_CAPACITY; TAU_ERR_RANGE (delay > capacity − 1,
+ * a gain shift out of range, < 24 significant bits, mantissa sum too large, kp+K0 overflowing
+ * the mantissa, u_min > u_max, d_beta <= 0, kb outside [0, 1)); TAU_ERR_CONFIG (kp, kd, K0 with
+ * different shifts, ki with a shift below theirs, unknown aw). */
+tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32_t *buf,
+                           uint32_t capacity);
+
+/* Zero the integrator, the filter, the history and the status; keep the config. */
+void tau_pid_tdf_reset(tau_pid_tdf_t *c);
+
+/* Bumpless gain change at a step boundary (call between two steps). Same checks as init; the
+ * delay must be unchanged (TAU_ERR_CONFIG). The integrator is rewritten so that the new gains
+ * reproduce the last unclamped output u*; if that needs an integral beyond its range it is
+ * clamped there (TAU_STATUS_SAT_INT at the next step). On error the old config stays. */
+tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg);
+
+/* One period with setpoint r and measurement y; returns u (see the sampled form above).
+ * Never fails; never wraps. */
+tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y);
+
+#endif /* TAU_PID_TDF_H */

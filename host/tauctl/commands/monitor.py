@@ -1,0 +1,54 @@
+"""``tauctl monitor``: live telemetry — scrolling plots, or a headless status line per second."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from .. import lcm_types as T
+from ..lcm_link import Link
+from ..monitor import DEFAULT_FIELDS, format_line, run_gui, run_headless
+
+__all__ = ["add_subparser"]
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "monitor",
+        help="watch live LCM telemetry (plots, or --headless rate/drops/values/status)",
+        description="Watch a tauctl telemetry channel: message rate, drops (from sequence "
+        "numbers), malformed messages (counted, skipped), the latest values and status bits.",
+    )
+    p.add_argument("--channel", default=T.CHANNEL_TELEMETRY, help="telemetry channel "
+                   f"(default {T.CHANNEL_TELEMETRY})")
+    p.add_argument("--fields", default=",".join(DEFAULT_FIELDS),
+                   help="comma-separated fields: setpoint, u_raw, u_sat, measured[i], "
+                   "delayed[i], plant[i], or a name from params_t (default %(default)s)")
+    p.add_argument("--url", default=None, help="LCM provider URL (default: $LCM_DEFAULT_URL or "
+                   "liblcm's udpm default)")
+    p.add_argument("--headless", action="store_true", help="print status lines, no window")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--interval", type=float, default=1.0, metavar="S",
+                   help="seconds between headless status lines (default 1)")
+    p.add_argument("--window", type=float, default=5.0, metavar="S",
+                   help="seconds of history in the plots (default 5)")
+    p.add_argument("--save", default=None, metavar="PNG",
+                   help="write the last plot frame to PNG (works with no display)")
+    p.add_argument("--json", action="store_true", help="print the final summary as JSON")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    fields = tuple(f.strip() for f in args.fields.split(",") if f.strip())
+    with Link(args.url) as link:
+        if args.headless:
+            snap = run_headless(link, args.channel, fields, args.duration, args.interval,
+                                out=None if args.json else __import__("sys").stdout)
+        else:
+            snap = run_gui(link, args.channel, fields, args.duration, args.window, args.save)
+    if args.json:
+        print(json.dumps(snap, indent=2, default=str))
+    else:
+        print("summary: " + format_line(snap))
+    return 0

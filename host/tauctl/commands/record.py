@@ -1,0 +1,42 @@
+"""``tauctl record``: write LCM traffic to an lcm-logger-compatible log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ..record import record
+
+__all__ = ["add_subparser"]
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "record", help="record LCM traffic to an lcm-logger-compatible log",
+        description="Record every message on the matching channels into an LCM event log "
+        "(the lcm-logger format; plays in lcm-logplayer, replays with `tauctl replay`).",
+    )
+    p.add_argument("--out", required=True, metavar="LOG", help="log file to write")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--channels", default=".*", metavar="REGEX",
+                   help="channels to record (regex, default all)")
+    p.add_argument("--url", default=None, help="LCM provider URL")
+    p.add_argument("--force", action="store_true", help="overwrite an existing log")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    st = record(args.out, url=args.url, duration=args.duration, channels=args.channels,
+                overwrite=args.force)
+    summary = {"path": st.path, "events": st.events, "bytes": st.bytes,
+               "seconds": round(st.seconds, 3), "channels": st.channels,
+               "telemetry_drops": st.telemetry_drops}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        chans = ", ".join(f"{k} {v}" for k, v in sorted(st.channels.items())) or "none"
+        print(f"recorded {st.events} events ({st.bytes} bytes) in {st.seconds:.1f} s to "
+              f"{st.path}: {chans}; telemetry drops {st.telemetry_drops}")
+    return 0

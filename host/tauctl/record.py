@@ -1,0 +1,329 @@
+"""LCM logs: record live traffic (lcm-logger format), read logs back, identify from recorded data.
+
+A log is the LCM event-log format that ``lcm-logger`` writes and ``lcm.EventLog`` reads, so a log
+recorded by :func:`record` plays in ``lcm-logplayer`` and a log from ``lcm-logger`` replays here.
+
+:func:`read_log` turns the telemetry of a log into uniformly sampled arrays (by control-loop
+tick, so the publication jitter of a live run does not matter); :func:`identify_log` runs the
+identification of :mod:`tauctl.identify` on them: dominant roots by matrix pencil and the 2 %
+settling time of the recorded step response.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import identify
+from . import lcm_types as T
+from .errors import LinkError, ModelError
+from .lcm_link import Decoder, Link, SequenceTracker, now_us, resolve_field
+
+__all__ = [
+    "RecordStats",
+    "record",
+    "LogData",
+    "read_log",
+    "ReplayResult",
+    "identify_log",
+]
+
+
+# --------------------------------------------------------------------------- recording
+
+
+@dataclass
+class RecordStats:
+    path: str
+    events: int = 0
+    bytes: int = 0
+    channels: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+    telemetry_drops: int = 0
+
+
+def record(
+    out: str | Path,
+    url: str | None = None,
+    duration: float | None = None,
+    channels: str = ".*",
+    overwrite: bool = False,
+    max_events: int | None = None,
+    stop: Callable[[], bool] | None = None,
+    on_event: Callable[[RecordStats], None] | None = None,
+) -> RecordStats:
+    """Write every LCM message on ``channels`` (a regex) to the log ``out`` until ``duration``
+    seconds pass, ``max_events`` are written, ``stop()`` is true, or Ctrl-C (the log is then
+    closed cleanly and stays valid). Timestamps are the receive wall clock [us], as lcm-logger."""
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise LinkError(f"{out} exists (use --force to overwrite)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    log = _open_for_writing(out)
+    st = RecordStats(path=str(out))
+    seq = SequenceTracker()
+    fp_tel = T.telemetry_t._get_packed_fingerprint()
+
+    def handler(ch: str, data: bytes) -> None:
+        log.write_event(now_us(), ch, data)
+        st.events += 1
+        st.bytes += len(data)
+        st.channels[ch] = st.channels.get(ch, 0) + 1
+        if ch == T.CHANNEL_TELEMETRY and data[:8] == fp_tel and len(data) >= 32:
+            seq.update(int.from_bytes(data[24:32], "big", signed=True))
+            st.telemetry_drops = seq.drops
+        if on_event is not None:
+            on_event(st)
+
+    link = Link(url)
+    # A deep queue: the recorder must not lose messages while the disk write is in progress.
+    link.subscribe_raw(channels, handler, queue=100000)
+    t0 = time.monotonic()
+    try:
+        while True:
+            if duration is not None and time.monotonic() - t0 >= duration:
+                break
+            if max_events is not None and st.events >= max_events:
+                break
+            if stop is not None and stop():
+                break
+            left = 0.05 if duration is None else duration - (time.monotonic() - t0)
+            link.handle(min(0.05, max(0.0, left)))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        st.seconds = time.monotonic() - t0
+        link.close()
+        log.close()
+    return st
+
+
+def _open_for_writing(path: Path):
+    import lcm
+
+    try:
+        return lcm.EventLog(str(path), "w", overwrite=True)
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"cannot write log {path}: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass
+class LogData:
+    """Telemetry of one log, sorted by tick, duplicates removed."""
+
+    path: str
+    channel: str
+    events: int                      # events in the log (all channels)
+    messages: int                    # well-formed telemetry messages used
+    malformed: dict[str, int]        # telemetry messages skipped, by reason
+    drops: int                       # missing sequence numbers
+    tick: np.ndarray                 # control-period index of each sample
+    utime: np.ndarray                # sample time [us]
+    setpoint: np.ndarray
+    u_sat: np.ndarray
+    status: np.ndarray
+    faults: np.ndarray
+    msgs: list                       # the decoded telemetry_t, same order
+    params: object | None            # the last params_t in the log (None if there was none)
+    params_history: list = field(default_factory=list)
+    rate_hz: float = math.nan        # control-loop rate (params_t, else from utime/tick)
+    truncated_tail: bool = False     # the log ends inside an event (logger killed mid-write)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times [s] from the tick and the loop rate (exactly uniform when no drops)."""
+        return self.tick / self.rate_hz
+
+    def series(self, spec: str) -> np.ndarray:
+        ref = resolve_field(spec, self.params)
+        name, idx = ref
+        if idx is None:
+            return np.array([float(getattr(m, name)) for m in self.msgs])
+        return np.array([float(getattr(m, name)[idx]) if idx < len(getattr(m, name)) else math.nan
+                         for m in self.msgs])
+
+
+def read_log(path: str | Path, channel: str = T.CHANNEL_TELEMETRY) -> LogData:
+    """Read the telemetry of an LCM log (recorded by ``tauctl record`` or ``lcm-logger``)."""
+    import lcm
+
+    path = Path(path)
+    if not path.is_file():
+        raise LinkError(f"log {path} does not exist")
+    try:
+        log = lcm.EventLog(str(path), "r")
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"{path} is not an LCM log: {exc}") from exc
+    dec = Decoder(T.telemetry_t)
+    pdec = Decoder(T.params_t)
+    rdec = Decoder(T.param_response_t)
+    by_tick: dict[int, object] = {}
+    params_hist: list = []
+    events = 0
+    end_good = 0
+    truncated = False
+    seq = SequenceTracker()
+    try:
+        while True:
+            try:
+                ev = log.read_next_event()
+            except OSError:
+                truncated = True
+                break
+            if ev is None:
+                # liblcm returns None both at the end and inside a cut-off event: compare the
+                # end of the last whole event with the file size.
+                truncated = truncated or end_good < log.size()
+                break
+            events += 1
+            end_good = log.tell()
+            if ev.channel == channel:
+                m = dec(ev.data)
+                if m is not None:
+                    seq.update(m.sequence)
+                    by_tick.setdefault(int(m.tick), m)
+            elif ev.channel == T.CHANNEL_PARAMS:
+                p = pdec(ev.data)
+                if p is not None:
+                    params_hist.append(p)
+            elif ev.channel == T.CHANNEL_PARAM_RESPONSE:
+                r = rdec(ev.data)
+                if r is not None and r.accepted:
+                    params_hist.append(r.params)
+    finally:
+        log.close()
+    if events == 0:
+        raise LinkError(f"{path} holds no LCM events")
+    ticks = sorted(by_tick)
+    msgs = [by_tick[k] for k in ticks]
+    params = params_hist[-1] if params_hist else None
+    tick = np.array(ticks, dtype=float)
+    utime = np.array([m.utime for m in msgs], dtype=float)
+    rate = float(params.rate_hz) if params is not None and params.rate_hz > 0 else math.nan
+    if not math.isfinite(rate) and len(ticks) >= 2 and utime[-1] > utime[0]:
+        rate = 1e6 * (tick[-1] - tick[0]) / (utime[-1] - utime[0])
+    return LogData(
+        path=str(path), channel=channel, events=events, messages=len(msgs),
+        malformed=dict(dec.malformed), drops=seq.drops, tick=tick, utime=utime,
+        setpoint=np.array([m.setpoint for m in msgs], dtype=float),
+        u_sat=np.array([m.u_sat for m in msgs], dtype=float),
+        status=np.array([m.status for m in msgs], dtype=np.int64),
+        faults=np.array([m.faults for m in msgs], dtype=np.int64),
+        msgs=msgs, params=params, params_history=params_hist, rate_hz=rate,
+        truncated_tail=truncated,
+    )
+
+
+# --------------------------------------------------------------------------- identification
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    field: str
+    samples: int
+    dt: float                       # sample spacing of the identified data [s]
+    gaps_filled: int                # samples interpolated across drops
+    t_step: float                   # start of the identified window [s]
+    step: float                     # setpoint change at t_step (0 for a free response)
+    roots: list                     # identify.IdentifiedRoot, rightmost first
+    settling_time: float            # 2 % settling time after t_step [s] (inf: not settled)
+    rise_time: float                # 10-90 % rise time [s] (nan without a step)
+    final: float                    # value the response settles to
+    overshoot: float                # peak overshoot, fraction of the step (nan without a step)
+
+    def as_dict(self) -> dict:
+        return {
+            "field": self.field, "samples": self.samples, "dt": self.dt,
+            "gaps_filled": self.gaps_filled, "t_step": self.t_step, "step": self.step,
+            "roots": [{"re": r.s.real, "im": r.s.imag, "amplitude": r.amplitude}
+                      for r in self.roots],
+            "settling_time": _num(self.settling_time), "rise_time": _num(self.rise_time),
+            "final": self.final, "overshoot": _num(self.overshoot),
+        }
+
+
+def _num(x: float):
+    return x if math.isfinite(x) else (None if math.isnan(x) else str(x))
+
+
+def _last_step(t: np.ndarray, r: np.ndarray) -> tuple[int, float]:
+    d = np.diff(r)
+    idx = np.nonzero(np.abs(d) > 1e-12 * max(1.0, float(np.max(np.abs(r)))))[0]
+    if idx.size == 0:
+        return 0, 0.0
+    k = int(idx[-1]) + 1
+    return k, float(r[k] - r[k - 1])
+
+
+def identify_log(
+    data: LogData,
+    field_spec: str = "measured[0]",
+    order: int = 2,
+    band: float = 0.02,
+    t_start: float | None = None,
+    stride: int = 1,
+    min_amplitude: float = 0.0,
+) -> ReplayResult:
+    """Dominant roots and settling time of a recorded response.
+
+    The window starts at the last setpoint step (or ``t_start``). The constant the response
+    settles to is removed by differencing (the first difference of a sum of exponentials has the
+    same exponents), so ``order`` counts only the modes: 2 for one oscillatory pair. Samples lost
+    on the link are filled by linear interpolation on the tick grid and counted.
+    """
+    if data.messages < 8:
+        raise ModelError(f"replay: {data.path} holds {data.messages} telemetry samples, need >= 8")
+    if not math.isfinite(data.rate_hz) or data.rate_hz <= 0:
+        raise ModelError("replay: the log has no params_t and no usable time base")
+    y = data.series(field_spec)
+    tick = data.tick
+    steps = np.diff(tick)
+    dstep = float(np.median(steps)) if steps.size else 1.0
+    grid = np.arange(tick[0], tick[-1] + 0.5 * dstep, dstep)
+    gaps = int(grid.size - tick.size)
+    if gaps:
+        y = np.interp(grid, tick, y)
+        r = np.interp(grid, tick, data.setpoint)
+    else:
+        r = data.setpoint
+    t = grid / data.rate_hz
+    if not np.all(np.isfinite(y)):
+        raise ModelError(f"replay: {field_spec} has non-finite samples (diverged run?)")
+    if t_start is None:
+        k, step = _last_step(t, r)
+        t0 = float(t[k])
+    else:
+        t0, step = float(t_start), 0.0
+        k = int(np.searchsorted(t, t0 - 1e-12))
+    tw, yw = t[k:], y[k:]
+    if tw.size < 3 * order + 4:
+        raise ModelError(f"replay: only {tw.size} samples after t = {t0:g} s")
+    dy = np.diff(yw)
+    roots = identify.dominant_roots(tw[:-1], dy, order, stride=stride,
+                                    min_amplitude=min_amplitude)
+    final = float(yw[-1])
+    initial = float(y[k - 1]) if k > 0 else float(yw[0])
+    try:
+        ts = identify.settling_time(tw, yw, band=band, final=final, initial=initial, t0=t0)
+    except ModelError:
+        ts = math.nan
+    if step != 0.0:
+        try:
+            tr = identify.rise_time(tw, yw, final=final, initial=initial)
+        except ModelError:
+            tr = math.nan
+        span = final - initial
+        over = float(np.max((yw - final) / span)) if span != 0 else math.nan
+    else:
+        tr, over = math.nan, math.nan
+    return ReplayResult(field=field_spec, samples=int(tw.size), dt=float(tw[1] - tw[0]),
+                        gaps_filled=gaps, t_step=t0, step=step, roots=list(roots),
+                        settling_time=ts, rise_time=tr, final=final, overshoot=over)

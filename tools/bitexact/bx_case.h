@@ -15,6 +15,7 @@
 #include <stdint.h>
 
 #include "tau/tau_err.h"
+#include "tau/tau_fixed.h"
 
 typedef struct {
     const char *kind;
@@ -56,5 +57,31 @@ void bx_mark(void);
 /* Run fn(arg) the way the port runs its control ISR (on the M4 image: from a pended SysTick
  * exception; natively: a direct call). Used by the control-loop case. */
 void bx_port_run_isr(void (*fn)(void *), void *arg);
+
+/* ------------------------------------------------------------------ helpers for the adapters */
+
+/* A scaled gain from two params (mantissa, shift); the shift is passed through unchecked (cast to
+ * int8_t) so that the firmware's own range checks are exercised. */
+static inline tau_gain_t bx_gain(const int32_t *p)
+{
+    tau_gain_t g = {.m = p[0], .s = (int8_t)p[1]};
+    return g;
+}
+
+/* The gain of a config switch: mantissa * num / den (rounded toward zero, saturated to int32),
+ * same shift. den == 0 gives the gain unchanged. */
+static inline tau_gain_t bx_gain_scaled(tau_gain_t g, int32_t num, int32_t den)
+{
+    if (den == 0) {
+        return g;
+    }
+    int64_t m = (int64_t)g.m * num / den;
+    g.m = (m > INT32_MAX) ? INT32_MAX : (m < INT32_MIN) ? INT32_MIN : (int32_t)m;
+    return g;
+}
+
+/* Code that a measured step calls beyond the firmware API (e.g. the glue of a chained
+ * controller) is placed in the counted range with this attribute. */
+#define BX_COUNTED(name) __attribute__((section(".text.counted." name), noinline))
 
 #endif /* TAU_BX_CASE_H */

@@ -189,7 +189,312 @@ def _ref_pid(rng, n_in, n_out) -> list[Record]:
     return recs
 
 
-GENERATORS = {"fixed": _fixed, "delay": _delay, "ref_pid": _ref_pid}
+# ---------------------------------------------------------------------------- controller suites
+NEVER = -1
+M_MIN = 1 << 23  # smallest accepted |mantissa| of a nonzero controller gain (24 bits)
+
+
+def gains_common(rng, n: int, shift: int, m_lo: int = M_MIN, m_hi: int = 1 << 29,
+                 zero_prob: float = 0.0) -> list[int]:
+    """n random mantissas sharing one shift (returned flat as m, s pairs), random signs,
+    |m| in [m_lo, m_hi]; some zero when zero_prob > 0."""
+    out = []
+    for _ in range(n):
+        if rng.random() < zero_prob:
+            out += [0, shift]
+            continue
+        m = int(rng.integers(m_lo, m_hi, endpoint=True)) * (1 if rng.random() < 0.5 else -1)
+        out += [m, shift]
+    return out
+
+
+def phys_gains(values: list[float], max_shift: int = 62, s_min: int = 5) -> list[int]:
+    """Gains (physical, already scaled to output units per input unit) with the largest common
+    shift that keeps every mantissa in int32, flattened as m, s pairs."""
+    big = max(abs(v) for v in values)
+    s = max_shift
+    while s > s_min and big * 2.0**s >= 2**31 - 0.5:
+        s -= 1
+    out = []
+    for v in values:
+        out += [int(round(v * 2.0**s)), s]
+    return out
+
+
+def _switch(rng, n: int) -> list[int]:
+    if rng.random() < 0.6:
+        at = int(rng.integers(n // 4, 3 * n // 4))
+        return [at, int(rng.integers(1, 8)), int(rng.integers(1, 8))]
+    return [NEVER, 1, 1]
+
+
+def _pd(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    shapes = [(0, 1), (1, 2), (7, 8), (33, 64), (4095, 4096)]
+    for i in range(10):
+        dly, cap = shapes[i % len(shapes)]
+        sat = i % 2
+        s = int(rng.integers(28, 34))
+        g = gains_common(rng, 2, s, m_hi=1 << 30)
+        q = q31(rng.uniform(0.05, 1.0))
+        n = max(2000, 3 * cap)
+        x, v = signal_q31(rng, n), signal_q31(rng, n, amp=0.5, periods=11)
+        if i >= 8:  # extremes: full-scale inputs, saturation on every step
+            x, v = mixed_i32(rng, n), mixed_i32(rng, n)
+        recs.append(Record("pd", f"pd_{i}_{'tanh' if sat else 'clamp'}_n{dly}",
+                           g + [q, dly, sat, cap] + _switch(rng, n) + [q31(rng.uniform(0.05, 1))],
+                           np.stack([x, v], axis=1), n_out))
+    base = [M_MIN * 4, 30, -M_MIN * 5, 30, q31(0.5), 3, 0, 8, NEVER, 1, 1, q31(0.5)]
+    bad = {"shift_mismatch": {3: 31}, "small_m": {0: 1000}, "q_zero": {4: 0},
+           "delay_cap": {5: 8}, "sat_bad": {6: 2}, "cap_bad": {7: 6}, "shift_low": {1: 2, 3: 2}}
+    for name, edits in bad.items():
+        p = list(base)
+        for k, val in edits.items():
+            p[k] = val
+        recs.append(Record("pd", f"pd_bad_{name}", p, np.zeros((4, n_in), np.int32), n_out))
+    return recs
+
+
+def _pr_params(n_states, k, delayed, u_min, u_max, caps, switch) -> list[int]:
+    """k: flat (m, s) list of n_states pairs; delayed: list of (m, s, src, delay)."""
+    kk = list(k) + [0, k[1] if k else 30] * (8 - len(k) // 2)
+    dd = []
+    for d in delayed:
+        dd += list(d)
+    dd += [0, 30, 0, 0] * (4 - len(delayed))
+    caps = list(caps) + [0] * (4 - len(caps))
+    return [n_states, len(delayed)] + kk + dd + [u_min, u_max] + caps + list(switch)
+
+
+def _pr(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i in range(8):
+        n_states = [4, 4, 8, 2, 8, 1, 4, 6][i]
+        s = int(rng.integers(28, 33))
+        n_del = [1, 1, 4, 2, 3, 0, 1, 2][i]
+        k = gains_common(rng, n_states, s, m_hi=1 << 27, zero_prob=0.2)
+        caps, delayed, src_line = [], [], {}
+        for _ in range(n_del):
+            src = int(rng.integers(0, n_states))
+            if src not in src_line:
+                src_line[src] = len(caps)
+                caps.append([2, 8, 64, 4096][int(rng.integers(0, 4))])
+            cap = caps[src_line[src]]
+            delayed.append((int(rng.integers(M_MIN, 1 << 27)) * (1 if rng.random() < .5 else -1),
+                            s, src, int(rng.integers(0, cap))))
+        if len(delayed) > 1:  # two terms on one state share a line, read at their own taps
+            delayed[-1] = (delayed[-1][0], s, delayed[0][2], int(rng.integers(0, caps[0])))
+        lim = q31(rng.uniform(0.2, 1.0))
+        n = 2500 if max(caps, default=0) < 4096 else 9000
+        xs = [signal_q31(rng, n, amp=0.8, periods=2 + j) for j in range(8)]
+        if i == 7:
+            xs = [mixed_i32(rng, n) for _ in range(8)]
+        recs.append(Record("pr", f"pr_{i}_s{n_states}_d{n_del}",
+                           _pr_params(n_states, k, delayed, -lim, lim, caps, _switch(rng, n)),
+                           np.stack(xs, axis=1), n_out))
+    good_k = gains_common(rng, 4, 30)
+    good_d = [(M_MIN * 3, 30, 0, 5)]
+    bad = {
+        "shift_mismatch": _pr_params(4, good_k[:-1] + [31], good_d, -100, 100, [8], [NEVER, 1, 1]),
+        "delay_cap": _pr_params(4, good_k, [(M_MIN * 3, 30, 0, 8)], -100, 100, [8], [NEVER, 1, 1]),
+        "src_range": _pr_params(4, good_k, [(M_MIN * 3, 30, 4, 1)], -100, 100, [8], [NEVER, 1, 1]),
+        "n_states0": _pr_params(0, [], good_d, -100, 100, [8], [NEVER, 1, 1]),
+        "u_order": _pr_params(4, good_k, good_d, 100, -100, [8], [NEVER, 1, 1]),
+        "mant_sum": _pr_params(4, [2**31 - 1, 30] * 4, good_d, -100, 100, [8], [NEVER, 1, 1]),
+    }
+    for name, p in bad.items():
+        recs.append(Record("pr", f"pr_bad_{name}", p, np.zeros((4, n_in), np.int32), n_out))
+    return recs
+
+
+def _pid_params(kp, kd, ki, k0, delay, u_min, u_max, beta, kb, aw, cap, switch) -> list[int]:
+    return list(kp) + list(kd) + list(ki) + list(k0) + [delay, u_min, u_max, beta, kb, aw, cap] \
+        + list(switch)
+
+
+def _pid_tdf(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i in range(10):
+        s = int(rng.integers(26, 31))
+        kp, kd, k0 = (gains_common(rng, 1, s, m_hi=1 << 28) for _ in range(3))
+        ki = gains_common(rng, 1, int(rng.integers(s, 45)), m_hi=1 << 29)
+        dly, cap = [(0, 1), (1, 2), (20, 32), (4095, 4096), (5, 8)][i % 5]
+        beta = TAU_Q31_MAX if i % 3 == 0 else q31(rng.uniform(0.01, 1))
+        lim = q31(rng.uniform(0.1, 0.9))
+        n = 2500 if cap < 4096 else 9000
+        r = signal_q31(rng, n, amp=0.5, periods=2)
+        y = signal_q31(rng, n, amp=0.5, periods=3)
+        if i == 9:
+            r, y = mixed_i32(rng, n), mixed_i32(rng, n)
+        recs.append(Record("pid_tdf", f"pid_{i}_aw{i % 2}_n{dly}",
+                           _pid_params(kp, kd, ki, k0, dly, -lim, lim, beta,
+                                       q31(rng.uniform(0, 0.9)), i % 2, cap, _switch(rng, n)),
+                           np.stack([r, y], axis=1), n_out))
+    g = [M_MIN * 4, 28]
+    ok = dict(kp=g, kd=g, ki=[M_MIN * 4, 35], k0=g, delay=3, u_min=-1000, u_max=1000,
+              beta=TAU_Q31_MAX, kb=0, aw=0, cap=8, switch=[NEVER, 1, 1])
+    bad = {"ki_shift_low": dict(ki=[M_MIN * 4, 20]), "kd_shift": dict(kd=[M_MIN * 4, 29]),
+           "beta0": dict(beta=0), "aw_bad": dict(aw=5), "delay_cap": dict(delay=8),
+           "u_order": dict(u_min=5, u_max=-5), "kb_neg": dict(kb=-1, aw=1),
+           "shift_high": dict(kp=[M_MIN * 4, 31], kd=[M_MIN * 4, 31], k0=[M_MIN * 4, 31],
+                              ki=[M_MIN * 4, 40])}
+    for name, edits in bad.items():
+        p = dict(ok, **edits)
+        recs.append(Record("pid_tdf", f"pid_bad_{name}", _pid_params(**p),
+                           np.zeros((4, n_in), np.int32), n_out))
+    return recs
+
+
+def _rec_params(n, f, g, df, dg, u_min, u_max, cf, cg, switch) -> list[int]:
+    pad = lambda v: list(v) + [0, v[1] if v else 30] * (8 - len(v) // 2)  # noqa: E731
+    return [n] + pad(f) + pad(g) + [df, dg, u_min, u_max, cf, cg] + list(switch)
+
+
+def _receptance(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i in range(8):
+        n_c = [2, 2, 8, 1, 5, 3, 8, 2][i]
+        s = int(rng.integers(28, 33))
+        f = gains_common(rng, n_c, s, m_hi=1 << 26, zero_prob=0.15)
+        g = gains_common(rng, n_c, s, m_hi=1 << 26, zero_prob=0.15)
+        cf, cg = [(2, 2), (8, 64), (4096, 2), (1, 1), (16, 16), (64, 4096), (2, 8), (8192, 8192)][i]
+        df, dg = int(rng.integers(0, cf)), int(rng.integers(0, cg))
+        lim = q31(rng.uniform(0.2, 1.0))
+        n = 2500 if max(cf, cg) < 4096 else max(cf, cg) + 3000
+        cols = [signal_q31(rng, n, amp=0.7, periods=1 + j) for j in range(16)]
+        cols.append(signal_q31(rng, n, amp=0.2, periods=5))
+        if i == 6:
+            cols = [mixed_i32(rng, n) for _ in range(17)]
+        recs.append(Record("receptance", f"rec_{i}_n{n_c}",
+                           _rec_params(n_c, f, g, df, dg, -lim, lim, cf, cg, _switch(rng, n)),
+                           np.stack(cols, axis=1), n_out))
+    f = gains_common(rng, 2, 30)
+    bad = {"n9": _rec_params(9, f, f, 1, 1, -9, 9, 2, 2, [NEVER, 1, 1]),
+           "n0": _rec_params(0, f, f, 1, 1, -9, 9, 2, 2, [NEVER, 1, 1]),
+           "delay_cap": _rec_params(2, f, f, 2, 1, -9, 9, 2, 2, [NEVER, 1, 1]),
+           "shift_mix": _rec_params(2, f, [M_MIN, 31, M_MIN, 31], 1, 1, -9, 9, 2, 2,
+                                    [NEVER, 1, 1]),
+           "u_order": _rec_params(2, f, f, 1, 1, 9, -9, 2, 2, [NEVER, 1, 1])}
+    for name, p in bad.items():
+        recs.append(Record("receptance", f"rec_bad_{name}", p, np.zeros((4, n_in), np.int32),
+                           n_out))
+    return recs
+
+
+def _vel(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i in range(6):
+        n = 3000
+        step = rng.integers(-2000, 2000, n)
+        if i == 4:  # large increments: saturation and int32 counter wrap
+            step = rng.integers(-(2**30), 2**30, n)
+        counts = (np.cumsum(step) + int(rng.integers(-(2**31), 2**31))).astype(np.int64)
+        counts = ((counts + 2**31) % 2**32 - 2**31).astype(np.int32)
+        m = int(rng.integers(1 << 29, 1 << 31))
+        sc = [m, int(rng.integers(10, 40))]
+        beta = TAU_Q31_MAX if i % 2 == 0 else q31(rng.uniform(0.001, 1))
+        recs.append(Record("vel", f"vel_{i}", sc + [beta] + _switch(rng, n),
+                           counts.reshape(-1, 1), n_out))
+    for name, p in {"beta0": [1 << 30, 20, 0, NEVER, 1, 1],
+                    "shift": [1 << 30, 70, TAU_Q31_MAX, NEVER, 1, 1]}.items():
+        recs.append(Record("vel", f"vel_bad_{name}", p, np.zeros((4, 1), np.int32), n_out))
+    return recs
+
+
+def _trig(rng, n_in, n_out) -> list[Record]:
+    n = 20000
+    ang = mixed_i32(rng, n)
+    ang[:64] = np.arange(-32, 32) * (1 << 29) // 4  # octant edges
+    cols = [ang, mixed_i32(rng, n), rng.integers(0, 4, n).astype(np.int32), mixed_i32(rng, n),
+            rng.integers(0, 63, n).astype(np.int32)]
+    return [Record("trig", "trig_ops", [], np.stack(cols, axis=1), n_out)]
+
+
+_FBLIN_DEFAULT: list[int] | None = None
+
+
+def fblin_default(runner: str | None = None, v_max: float = 24.0) -> list[int]:
+    """The 25 config words of the Section 6.1 plant, from the firmware's design function."""
+    global _FBLIN_DEFAULT
+    if _FBLIN_DEFAULT is None:
+        out = subprocess.run([runner or RUNNER, "--fblin-default", repr(v_max)], check=True,
+                             capture_output=True, text=True).stdout.splitlines()
+        _FBLIN_DEFAULT = [int(w) for w in out[0].split()]
+    return list(_FBLIN_DEFAULT)
+
+
+def fblin_state_signal(rng, n: int, k: float = 1.0) -> np.ndarray:
+    """Joint angles and rates of the arm as Q31 of P = 8 rad, W = 64 rad/s (default scales):
+    swings of about ±1.5k rad and ±20k rad/s (k = 1: sin/cos cover all quadrants of phi)."""
+    cols = [signal_q31(rng, n, amp=k * 1.5 / 8, periods=3),
+            signal_q31(rng, n, amp=k * 20 / 64, periods=5),
+            signal_q31(rng, n, amp=k * 0.3 / 8, periods=7),
+            signal_q31(rng, n, amp=k * 10 / 64, periods=9)]
+    return np.stack(cols, axis=1)
+
+
+def _fblin(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    base = fblin_default()
+    beta = phys_gains([2.0e7 * 8 / 2**25, 1.0e6 * 64 / 2**25, 5.0e3 * 2**14 / 2**25,
+                       100.0 * 2**18 / 2**25])
+    for i in range(4):
+        n = 3000
+        k = [0.1, 1.0, 0.3, 1.0][i]  # 0.1, 0.3: V mostly inside its limits; 1: mostly clamped
+        x = fblin_state_signal(rng, n, k)
+        if i == 3:
+            x = np.stack([mixed_i32(rng, n) for _ in range(4)], axis=1)
+        u = signal_q31(rng, n, amp=0.002 * k)
+        ff = signal_q31(rng, n, amp=0.0005 * k)
+        zref = np.stack([signal_q31(rng, n, amp=0.1) for _ in range(4)], axis=1)
+        p = base if i < 2 else [w if k % 2 or k == 24 else int(w * rng.uniform(0.5, 1.5))
+                                for k, w in enumerate(base)]
+        p = [int(np.clip(w, I32_MIN, I32_MAX)) for w in p]
+        recs.append(Record("fblin", f"fblin_{i}", p + beta,
+                           np.concatenate([x, u[:, None], ff[:, None], zref], axis=1), n_out))
+    bad = list(base)
+    bad[3] = 2  # z3_x3: a gain shift below TAU_GAIN_ACC_SHIFT_MIN
+    recs.append(Record("fblin", "fblin_bad_shift", bad + beta, np.zeros((4, n_in), np.int32),
+                       n_out))
+    bad = list(base)
+    bad[24] = 0  # v_max
+    recs.append(Record("fblin", "fblin_bad_vmax", bad + beta, np.zeros((4, n_in), np.int32),
+                       n_out))
+    return recs
+
+
+# Ochoa-Ortega 2019 Sec. 6.3: kp = 4.5e7, alpha1 = 5.7e4, alpha2 = 80, kr = 3.3e7, tau = 0.0349 s.
+PR_PAPER = dict(kp=4.5e7, kr=3.3e7, alpha1=5.7e4, alpha2=80.0, tau=0.0349)
+
+
+def fblin_pr_params(delay: int, cap: int, fs_hz: float = 1000.0) -> list[int]:
+    """fblin default config plus the paper's PR gains in the default scales (P = 8, Z3 = 2^14,
+    Z4 = 2^18, Z5 = 2^25): gain in Z5 units per state unit."""
+    P, Z3, Z4, Z5 = 8.0, 2.0**14, 2.0**18, 2.0**25
+    g = phys_gains([PR_PAPER["kp"] * P / Z5, PR_PAPER["kr"] * P / Z5,
+                    PR_PAPER["alpha1"] * Z3 / Z5, PR_PAPER["alpha2"] * Z4 / Z5], max_shift=25)
+    return fblin_default() + g + [delay, I32_MIN + 1, I32_MAX, cap]
+
+
+def _fblin_pr(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i, (dly, cap) in enumerate([(35, 64), (1, 2), (4095, 4096)]):
+        n = 3000 if cap < 4096 else 8000
+        x = fblin_state_signal(rng, n)
+        zref = np.stack([signal_q31(rng, n, amp=0.05) for _ in range(4)], axis=1)
+        ff = signal_q31(rng, n, amp=0.02)
+        recs.append(Record("fblin_pr", f"fblin_pr_{i}_n{dly}", fblin_pr_params(dly, cap),
+                           np.concatenate([x, zref, ff[:, None]], axis=1), n_out))
+    return recs
+
+
+TAU_Q31_MAX = I32_MAX
+RUNNER: str | None = None
+
+GENERATORS = {"fixed": _fixed, "delay": _delay, "ref_pid": _ref_pid, "pd": _pd, "pr": _pr,
+              "pid_tdf": _pid_tdf, "receptance": _receptance, "vel": _vel, "trig": _trig,
+              "fblin": _fblin, "fblin_pr": _fblin_pr}
+
 
 
 def list_cases(runner: str) -> dict[str, tuple[int, int, int]]:
@@ -226,7 +531,7 @@ def compare(inp: Path, a_path: Path, b_path: Path) -> int:
               f"{b_path.name} {len(b)}")
         return 1
     words = 0
-    for (kind, label, n_steps, n_out), ra, rb in zip(expected, a, b):
+    for (kind, label, n_steps, n_out), ra, rb in zip(expected, a, b, strict=True):
         problems = []
         if ra.label != label or rb.label != label:
             problems.append(f"labels {ra.label!r}/{rb.label!r}")
@@ -267,6 +572,8 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("out", type=Path)
     args = ap.parse_args(argv)
     if args.cmd == "gen":
+        global RUNNER
+        RUNNER = args.list_from
         recs = suite(args.suite, list_cases(args.list_from), args.seed)
         write_records(args.out, recs)
         steps = sum(r.inputs.shape[0] for r in recs)

@@ -23,6 +23,7 @@ SECTIONS
     {
         __counted_start = .;
         *libtau.a:*(.text .text.*)
+        *(.text.counted .text.counted.*)
         *libgcc.a:*(.text .text.*)
         *libc_nano.a:*(.text .text.*)
         *libc.a:*(.text .text.*)

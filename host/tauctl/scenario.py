@@ -1,0 +1,846 @@
+"""Scenario files: TOML loader and validator (schema 1, docs/scenarios.md).
+
+``load(path) -> Scenario`` reads a scenario, checks every field (type, range, units implied by the
+schema), fills the documented defaults, and returns frozen dataclasses. Every problem raises
+:class:`tauctl.errors.ScenarioError` naming the field and what was expected, e.g.
+``controller.tau: expected a finite number >= 0, got -1``. Unknown keys are errors too (a typo
+must not silently fall back to a default).
+
+Two forms:
+
+- a closed loop: ``[plant]`` + ``[controller]`` + ``[loop]`` (+ optional sensor, actuator,
+  reference, initial, sim, provenance);
+- a bare linear DDE for analysis only: ``[system] kind = "dde"``, ``A0`` and ``[[system.delay]]``
+  tables with ``tau`` and ``A``.
+
+Plant parameters are SI and named as in the papers (and in the C simulator's parameter structs);
+missing ones take the papers' values (:data:`PLANT_DEFAULTS`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from .errors import ScenarioError
+
+__all__ = [
+    "Scenario",
+    "Provenance",
+    "Plant",
+    "Sensor",
+    "Actuator",
+    "Controller",
+    "Loop",
+    "Reference",
+    "Initial",
+    "Sim",
+    "DdeSystem",
+    "load",
+    "loads",
+    "from_dict",
+    "PLANT_DEFAULTS",
+    "PLANT_MODELS",
+    "CONTROLLER_KINDS",
+    "n_coords",
+]
+
+SCHEMA = 1
+_NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+
+# ----------------------------------------------------------------------------- paper defaults
+_MS_W0, _MS_X0, _MS_MT = 115.5, 0.00073, 1.0  # gupta-wang-barry-2020 Table 1 scales, mt = 1 kg
+
+#: Default plant parameters [SI], from the papers (see docs/scenarios.md for the provenance).
+PLANT_DEFAULTS: Mapping[str, Mapping[str, float]] = MappingProxyType(
+    {
+        # szaksz-stepan-2021 Fig. 6(b): m1 = m2 = 1 kg, k = 10 kN/m; C = 0 (no number given)
+        "two_mass": MappingProxyType({"m1": 1.0, "m2": 1.0, "k": 1.0e4, "C": 0.0}),
+        # ochoa-ortega-2019 Sec. 6.1
+        "flexible_joint": MappingProxyType(
+            {
+                "l": 0.5,
+                "m": 0.1633,
+                "J1": 0.0136,
+                "J2": 0.002405,
+                "ks": 4.0,
+                "N": 16.0,
+                "km": 0.0724,
+                "Rm": 2.983,
+                "g": 9.81,
+            }
+        ),
+        # gupta-wang-barry-2020 Table 1, dimensional through Eq. (10) with mt = 1 kg
+        "motion_stage": MappingProxyType(
+            {
+                "mt": _MS_MT,
+                "sigma0": 110.0 * _MS_MT * _MS_W0**2,
+                "sigma1": 1.37 * _MS_MT * _MS_W0,
+                "sigma2": 0.0823 * _MS_MT * _MS_W0,
+                "fc": 0.35 * _MS_MT * _MS_X0 * _MS_W0**2,
+                "fs": 0.44 * _MS_MT * _MS_X0 * _MS_W0**2,
+                "a_t": 2.5 / (_MS_W0 * _MS_X0),
+            }
+        ),
+        # araujo-2021 Table 1
+        "two_link_arm": MappingProxyType(
+            {
+                "ks": 0.1772,
+                "Jm": 2.70e-5,
+                "Jd": 1.08e-5,
+                "m1": 0.050,
+                "m2": 0.021,
+                "l1": 0.170,
+                "l2": 0.155,
+                "J1": 4.82e-4,
+                "J2": 1.68e-4,
+                "m_enc": 0.100,
+                "m_b": 0.025,
+                "g": 9.81,
+                "c11": 1.20e-2,
+                "c12": 4.00e-4,
+                "c21": 4.00e-4,
+                "c22": 3.00e-4,
+            }
+        ),
+        "linear": MappingProxyType({}),
+    }
+)
+
+#: Parameters that must be > 0 (the rest must be >= 0), per model.
+_PLANT_POSITIVE = {
+    "two_mass": {"m1", "m2"},
+    "flexible_joint": {"l", "m", "J1", "J2", "ks", "N", "km", "Rm"},
+    "motion_stage": {"mt", "sigma0", "fc", "fs"},
+    "two_link_arm": {"Jm", "m1", "m2", "l1", "l2", "J1", "J2"},
+}
+#: Parameters that may take any finite sign.
+_PLANT_SIGNED = {"two_link_arm": {"c12", "c21"}}
+
+PLANT_MODELS = ("two_mass", "flexible_joint", "motion_stage", "two_link_arm", "linear")
+CONTROLLER_KINDS = ("pd", "pr", "pid_tdf", "fblin_pr", "fblin_fs", "receptance", "none")
+_REFERENCE_KINDS = ("step", "rest_to_rest", "square", "ramp", "none")
+_N_COORDS = {"two_mass": 2, "flexible_joint": 2, "motion_stage": 1, "two_link_arm": 2}
+
+
+# ----------------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True)
+class Provenance:
+    """Where the numbers come from: ``paper`` (file stem in ../shared/papers), ``where``."""
+
+    paper: str = ""
+    where: str = ""
+    notes: str = ""
+
+
+@dataclass(frozen=True)
+class Plant:
+    """Plant model and its SI parameters (defaults filled; ``given`` lists the explicit ones).
+
+    For ``model = "linear"``: params has M, C, K (tuples of row tuples), B (tuple), measured (int).
+    """
+
+    model: str
+    params: Mapping[str, Any]
+    given: frozenset[str] = frozenset()
+
+    def __getitem__(self, key: str) -> Any:
+        return self.params[key]
+
+    @property
+    def n_coords(self) -> int:
+        """Number of generalized coordinates q."""
+        if self.model == "linear":
+            return len(self.params["M"])
+        return _N_COORDS[self.model]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """Sensing: encoder resolution, noise, transport delay, velocity estimation.
+
+    Attributes
+    ----------
+    encoder_cpr : float
+        Counts per revolution (rotary) or per metre (linear); 0 = ideal.
+    noise_std : float
+        Measurement noise standard deviation [rad or m].
+    seed : int
+        Noise seed.
+    delay : float
+        Transport delay on sensing [s].
+    velocity : str
+        ``"difference"``: the firmware estimates rates from position differences (tau_vel);
+        ``"exact"``: rates are sampled directly (tachometer).
+    velocity_beta : float
+        First-order filter coefficient of the difference estimator, in (0, 1]; 1 = no filter.
+    """
+
+    encoder_cpr: float = 0.0
+    noise_std: float = 0.0
+    seed: int = 1
+    delay: float = 0.0
+    velocity: str = "difference"
+    velocity_beta: float = 1.0
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Transport delay on actuation [s] and saturation limit [N, N·m or V] (0 = none)."""
+
+    delay: float = 0.0
+    limit: float = 0.0
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Control law and its physical-unit gains (``params``, defaults filled)."""
+
+    kind: str
+    params: Mapping[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.params[key]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.params.get(key, default)
+
+
+@dataclass(frozen=True)
+class Loop:
+    """Control loop rate [Hz] and the one-period computation delay (as on hardware)."""
+
+    rate: float
+    computation_delay: bool = True
+
+    @property
+    def period(self) -> float:
+        """Ts = 1 / rate [s]."""
+        return 1.0 / self.rate
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference trajectory (amplitude [rad or m], times [s], ramp velocity [rad/s or m/s])."""
+
+    kind: str = "step"
+    amplitude: float = 0.0
+    t0: float = 0.0
+    period: float = 2.0
+    duration: float = 1.0
+    hold: float = 0.0
+    velocity: float = 0.0
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial generalized coordinates and rates."""
+
+    q: tuple[float, ...] = ()
+    qd: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Sim:
+    """Simulation length [s], integrator sub-steps per period, divergence bound on |state|."""
+
+    duration: float = 5.0
+    substeps: int = 10
+    bound: float = 1.0e3
+
+
+@dataclass(frozen=True)
+class DdeSystem:
+    """A bare linear DDE x' = A0 x + sum_k A_k x(t - tau_k) (analysis only)."""
+
+    A0: tuple[tuple[float, ...], ...]
+    delays: tuple[tuple[float, tuple[tuple[float, ...], ...]], ...]
+
+    def to_dde(self):
+        from .dde import DDE
+
+        return DDE(self.A0, self.delays)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One scenario file: kind "closed_loop", or "dde" (then only ``system`` is set)."""
+
+    schema: int
+    name: str
+    description: str
+    kind: str
+    provenance: Provenance | None = None
+    plant: Plant | None = None
+    sensor: Sensor = field(default_factory=Sensor)
+    actuator: Actuator = field(default_factory=Actuator)
+    controller: Controller | None = None
+    loop: Loop | None = None
+    reference: Reference = field(default_factory=Reference)
+    initial: Initial = field(default_factory=Initial)
+    sim: Sim = field(default_factory=Sim)
+    system: DdeSystem | None = None
+    path: str | None = None
+
+
+def n_coords(s: Scenario) -> int:
+    """Number of generalized coordinates of a closed-loop scenario's plant."""
+    if s.plant is None:
+        raise ScenarioError("plant", "a closed-loop scenario (this one is a bare DDE)")
+    return s.plant.n_coords
+
+
+# ----------------------------------------------------------------------------- primitives
+def _raise(fieldname: str, expected: str, got: Any = ...) -> None:
+    if got is ...:
+        raise ScenarioError(fieldname, expected)
+    raise ScenarioError(fieldname, expected, _Got(got))
+
+
+class _Got:
+    """Shows a value the way it appears in TOML (numbers plain, strings quoted)."""
+
+    def __init__(self, v: Any) -> None:
+        self.v = v
+
+    def __repr__(self) -> str:
+        v = self.v
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            if isinstance(v, float) and math.isnan(v):
+                return "nan"
+            if isinstance(v, float) and math.isinf(v):
+                return "inf" if v > 0 else "-inf"
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, dict):
+            return "a table"
+        if isinstance(v, list):
+            return "an array of " + str(len(v))
+        return repr(v)
+
+
+def _number(
+    tab: Mapping,
+    key: str,
+    where: str,
+    default: Any = ...,
+    *,
+    lo: float | None = None,
+    lo_open: bool = False,
+    hi: float | None = None,
+    hi_open: bool = False,
+    signed: bool = False,
+) -> float:
+    fname = f"{where}.{key}" if where else key
+    if key not in tab:
+        if default is ...:
+            _raise(fname, _range_text(lo, lo_open, hi, hi_open, signed) + " (required)")
+        return default
+    v = tab[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _raise(fname, _range_text(lo, lo_open, hi, hi_open, signed), v)
+    x = float(v)
+    ok = math.isfinite(x)
+    if ok and lo is not None:
+        ok = x > lo if lo_open else x >= lo
+    if ok and hi is not None:
+        ok = x < hi if hi_open else x <= hi
+    if not ok:
+        _raise(fname, _range_text(lo, lo_open, hi, hi_open, signed), v)
+    return x
+
+
+def _range_text(lo, lo_open, hi, hi_open, signed) -> str:
+    if lo is None and hi is None:
+        return "a finite number"
+    parts = []
+    if lo is not None:
+        parts.append(("> " if lo_open else ">= ") + _g(lo))
+    if hi is not None:
+        parts.append(("< " if hi_open else "<= ") + _g(hi))
+    return "a finite number " + " and ".join(parts)
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def _integer(
+    tab: Mapping,
+    key: str,
+    where: str,
+    default: Any = ...,
+    *,
+    lo: int | None = None,
+    hi: int | None = None,
+) -> int:
+    fname = f"{where}.{key}" if where else key
+    text = (
+        "an integer"
+        + (f" >= {lo}" if lo is not None else "")
+        + (f" and <= {hi}" if hi is not None else "")
+    )
+    if key not in tab:
+        if default is ...:
+            _raise(fname, text + " (required)")
+        return default
+    v = tab[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        else:
+            _raise(fname, text, tab[key])
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        _raise(fname, text, v)
+    return int(v)
+
+
+def _boolean(tab: Mapping, key: str, where: str, default: bool) -> bool:
+    fname = f"{where}.{key}"
+    if key not in tab:
+        return default
+    v = tab[key]
+    if not isinstance(v, bool):
+        _raise(fname, "true or false", v)
+    return v
+
+
+def _string(
+    tab: Mapping,
+    key: str,
+    where: str,
+    default: Any = ...,
+    *,
+    choices: tuple[str, ...] | None = None,
+) -> str:
+    fname = f"{where}.{key}" if where else key
+    text = ("one of " + ", ".join(f'"{c}"' for c in choices)) if choices else "a string"
+    if key not in tab:
+        if default is ...:
+            _raise(fname, text + " (required)")
+        return default
+    v = tab[key]
+    if not isinstance(v, str) or (choices and v not in choices):
+        _raise(fname, text, v)
+    return v
+
+
+def _vector(
+    tab: Mapping,
+    key: str,
+    where: str,
+    n: int | None = None,
+    default: Any = ...,
+    lo: float | None = None,
+) -> tuple[float, ...]:
+    fname = f"{where}.{key}" if where else key
+    text = (
+        "an array of "
+        + (f"{n} " if n is not None else "")
+        + ("finite numbers" if lo is None else f"finite numbers >= {_g(lo)}")
+    )
+    if key not in tab:
+        if default is ...:
+            _raise(fname, text + " (required)")
+        return default
+    v = tab[key]
+    if not isinstance(v, list) or (n is not None and len(v) != n) or len(v) == 0:
+        _raise(fname, text, v)
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+            _raise(f"{fname}[{i}]", "a finite number", x)
+        if lo is not None and float(x) < lo:
+            _raise(f"{fname}[{i}]", f"a finite number >= {_g(lo)}", x)
+        out.append(float(x))
+    return tuple(out)
+
+
+def _matrix(
+    tab: Mapping, key: str, where: str, n: int | None = None
+) -> tuple[tuple[float, ...], ...]:
+    fname = f"{where}.{key}" if where else key
+    shape = f"{n}x{n}" if n is not None else "square"
+    text = f"a {shape} matrix (array of rows) of finite numbers"
+    if key not in tab:
+        _raise(fname, text + " (required)")
+    v = tab[key]
+    if not isinstance(v, list) or len(v) == 0:
+        _raise(fname, text, v)
+    size = len(v) if n is None else n
+    if len(v) != size:
+        _raise(fname, text, v)
+    rows = []
+    for i, row in enumerate(v):
+        if not isinstance(row, list) or len(row) != size:
+            _raise(f"{fname}[{i}]", f"a row of {size} finite numbers", row)
+        out = []
+        for j, x in enumerate(row):
+            if (
+                isinstance(x, bool)
+                or not isinstance(x, (int, float))
+                or not math.isfinite(float(x))
+            ):
+                _raise(f"{fname}[{i}][{j}]", "a finite number", x)
+            out.append(float(x))
+        rows.append(tuple(out))
+    return tuple(rows)
+
+
+def _table(doc: Mapping, key: str, required: bool = False) -> Mapping:
+    if key not in doc:
+        if required:
+            _raise(key, "a table [" + key + "] (required)")
+        return {}
+    v = doc[key]
+    if not isinstance(v, dict):
+        _raise(key, "a table [" + key + "]", v)
+    return v
+
+
+def _no_extra(tab: Mapping, where: str, allowed: set[str] | tuple[str, ...], what: str) -> None:
+    for k in tab:
+        if k not in allowed:
+            names = ", ".join(sorted(allowed))
+            _raise(
+                f"{where}.{k}" if where else k,
+                f"a known {what} field ({names}); this key is unknown",
+            )
+
+
+# ----------------------------------------------------------------------------- sections
+def _provenance(doc: Mapping) -> Provenance | None:
+    if "provenance" not in doc:
+        return None
+    tab = _table(doc, "provenance")
+    _no_extra(tab, "provenance", {"paper", "where", "notes"}, "provenance")
+    return Provenance(
+        paper=_string(tab, "paper", "provenance", ""),
+        where=_string(tab, "where", "provenance", ""),
+        notes=_string(tab, "notes", "provenance", ""),
+    )
+
+
+def _plant(doc: Mapping) -> Plant:
+    tab = _table(doc, "plant", required=True)
+    model = _string(tab, "model", "plant", choices=PLANT_MODELS)
+    if model == "linear":
+        _no_extra(tab, "plant", {"model", "M", "C", "K", "B", "measured"}, "linear plant")
+        m = _matrix(tab, "M", "plant")
+        n = len(m)
+        if n > 8:
+            _raise("plant.M", "at most 8 coordinates (the simulator's limit)", f"{n}x{n}")
+        c = _matrix(tab, "C", "plant", n) if "C" in tab else tuple((0.0,) * n for _ in range(n))
+        k = _matrix(tab, "K", "plant", n)
+        b = _vector(tab, "B", "plant", n)
+        measured = _integer(tab, "measured", "plant", 0, lo=0, hi=n - 1)
+        _check_mass(m)
+        params = {"M": m, "C": c, "K": k, "B": b, "measured": measured}
+        return Plant(model, MappingProxyType(params), frozenset(tab) - {"model"})
+    defaults = PLANT_DEFAULTS[model]
+    _no_extra(tab, "plant", set(defaults) | {"model"}, f"{model} parameter")
+    params = dict(defaults)
+    for key in defaults:
+        if key in tab:
+            if key in _PLANT_SIGNED.get(model, set()):
+                params[key] = _number(tab, key, "plant", signed=True)
+            elif key in _PLANT_POSITIVE.get(model, set()):
+                params[key] = _number(tab, key, "plant", lo=0.0, lo_open=True)
+            else:
+                params[key] = _number(tab, key, "plant", lo=0.0)
+    if model == "motion_stage" and params["fs"] < params["fc"]:
+        _raise("plant.fs", f"a static friction >= fc = {params['fc']:g} N", params["fs"])
+    return Plant(model, MappingProxyType(params), frozenset(tab) - {"model"})
+
+
+def _check_mass(m: tuple[tuple[float, ...], ...]) -> None:
+    import numpy as np
+
+    arr = np.array(m, dtype=float)
+    cond = np.linalg.cond(arr)
+    if not np.isfinite(cond) or cond > 1e12:
+        _raise("plant.M", "a nonsingular mass matrix", f"condition number {cond:.3g}")
+
+
+def _sensor(doc: Mapping) -> Sensor:
+    tab = _table(doc, "sensor")
+    keys = {"encoder_cpr", "noise_std", "seed", "delay", "velocity", "velocity_beta"}
+    _no_extra(tab, "sensor", keys, "sensor")
+    return Sensor(
+        encoder_cpr=_number(tab, "encoder_cpr", "sensor", 0.0, lo=0.0),
+        noise_std=_number(tab, "noise_std", "sensor", 0.0, lo=0.0),
+        seed=_integer(tab, "seed", "sensor", 1, lo=0),
+        delay=_number(tab, "delay", "sensor", 0.0, lo=0.0),
+        velocity=_string(tab, "velocity", "sensor", "difference", choices=("difference", "exact")),
+        velocity_beta=_number(tab, "velocity_beta", "sensor", 1.0, lo=0.0, lo_open=True, hi=1.0),
+    )
+
+
+def _actuator(doc: Mapping) -> Actuator:
+    tab = _table(doc, "actuator")
+    _no_extra(tab, "actuator", {"delay", "limit"}, "actuator")
+    return Actuator(
+        delay=_number(tab, "delay", "actuator", 0.0, lo=0.0),
+        limit=_number(tab, "limit", "actuator", 0.0, lo=0.0),
+    )
+
+
+_GAIN = dict(signed=True)
+
+
+def _controller(doc: Mapping, plant: Plant) -> Controller:
+    tab = _table(doc, "controller", required=True)
+    kind = _string(tab, "kind", "controller", choices=CONTROLLER_KINDS)
+    w = "controller"
+    p: dict[str, Any] = {}
+    nq = plant.n_coords
+    default_channel = plant.params["measured"] if plant.model == "linear" else 0
+
+    def channel() -> None:
+        p["channel"] = _integer(tab, "channel", w, default_channel, lo=0, hi=nq - 1)
+
+    if kind == "pd":
+        allowed = {"kind", "kp", "kd", "tau", "saturation", "Q", "channel"}
+        _no_extra(tab, w, allowed, "pd controller")
+        p["kp"] = _number(tab, "kp", w, **_GAIN)
+        p["kd"] = _number(tab, "kd", w, **_GAIN)
+        p["tau"] = _number(tab, "tau", w, lo=0.0)
+        p["saturation"] = _string(tab, "saturation", w, "tanh", choices=("clamp", "tanh"))
+        p["Q"] = _number(tab, "Q", w, 0.0, lo=0.0)
+        channel()
+    elif kind in ("pr", "fblin_pr"):
+        allowed = {"kind", "kp", "kr", "alpha1", "alpha2", "tau", "u_min", "u_max"}
+        _no_extra(tab, w, allowed, f"{kind} controller")
+        for key in ("kp", "kr", "alpha1", "alpha2"):
+            p[key] = _number(tab, key, w, **_GAIN)
+        p["tau"] = _number(tab, "tau", w, lo=0.0)
+        _limits(tab, w, p)
+        if kind == "fblin_pr" and plant.model != "flexible_joint":
+            _raise(
+                "controller.kind",
+                "a plant with a feedback linearisation (plant.model = "
+                '"flexible_joint") for "fblin_pr"',
+                kind,
+            )
+        if kind == "pr":
+            _pr_plant_check(plant)
+    elif kind == "fblin_fs":
+        _no_extra(tab, w, {"kind", "beta", "u_min", "u_max"}, "fblin_fs controller")
+        p["beta"] = _vector(tab, "beta", w, 4)
+        _limits(tab, w, p)
+        if plant.model != "flexible_joint":
+            _raise(
+                "controller.kind",
+                "a plant with a feedback linearisation (plant.model = "
+                '"flexible_joint") for "fblin_fs"',
+                kind,
+            )
+    elif kind == "pid_tdf":
+        allowed = {
+            "kind",
+            "kp",
+            "ki",
+            "kd",
+            "K0",
+            "T",
+            "u_min",
+            "u_max",
+            "d_filter_hz",
+            "anti_windup",
+            "kb",
+            "channel",
+        }
+        _no_extra(tab, w, allowed, "pid_tdf controller")
+        for key in ("kp", "ki", "kd", "K0"):
+            p[key] = _number(tab, key, w, **_GAIN)
+        p["T"] = _number(tab, "T", w, lo=0.0)
+        _limits(tab, w, p)
+        p["d_filter_hz"] = _number(tab, "d_filter_hz", w, 0.0, lo=0.0)
+        p["anti_windup"] = _string(
+            tab, "anti_windup", w, "conditional", choices=("conditional", "backcalc", "none")
+        )
+        p["kb"] = _number(tab, "kb", w, 0.0, lo=0.0, hi=1.0)
+        channel()
+    elif kind == "receptance":
+        _no_extra(
+            tab, w, {"kind", "f", "g", "tau_f", "tau_g", "u_min", "u_max"}, "receptance controller"
+        )
+        p["f"] = _vector(tab, "f", w, nq)
+        p["g"] = _vector(tab, "g", w, nq)
+        p["tau_f"] = _number(tab, "tau_f", w, lo=0.0)
+        p["tau_g"] = _number(tab, "tau_g", w, lo=0.0)
+        _limits(tab, w, p)
+    else:  # none
+        _no_extra(tab, w, {"kind"}, "none controller")
+    return Controller(kind, MappingProxyType(p))
+
+
+def _pr_plant_check(plant: Plant) -> None:
+    # Eq. (4)/(42) on the plant state x: needs at least 4 states (x1, x3, x4 are used).
+    n_states = 2 * plant.n_coords + (1 if plant.model == "motion_stage" else 0)
+    if n_states < 4:
+        _raise(
+            "controller.kind",
+            'a plant with at least 4 states for "pr" (Eq. 4 uses x1, x3, x4)',
+            "pr",
+        )
+
+
+def _limits(tab: Mapping, w: str, p: dict) -> None:
+    p["u_min"] = _number(tab, "u_min", w, 0.0)
+    p["u_max"] = _number(tab, "u_max", w, 0.0)
+    if p["u_min"] > p["u_max"]:
+        _raise(f"{w}.u_min", f"a number <= controller.u_max = {p['u_max']:g}", p["u_min"])
+
+
+def _loop(doc: Mapping) -> Loop:
+    tab = _table(doc, "loop", required=True)
+    _no_extra(tab, "loop", {"rate", "computation_delay"}, "loop")
+    return Loop(
+        rate=_number(tab, "rate", "loop", lo=0.0, lo_open=True),
+        computation_delay=_boolean(tab, "computation_delay", "loop", True),
+    )
+
+
+def _reference(doc: Mapping) -> Reference:
+    tab = _table(doc, "reference")
+    keys = {"kind", "amplitude", "t0", "period", "duration", "hold", "velocity"}
+    _no_extra(tab, "reference", keys, "reference")
+    return Reference(
+        kind=_string(tab, "kind", "reference", "step", choices=_REFERENCE_KINDS),
+        amplitude=_number(tab, "amplitude", "reference", 0.0),
+        t0=_number(tab, "t0", "reference", 0.0, lo=0.0),
+        period=_number(tab, "period", "reference", 2.0, lo=0.0, lo_open=True),
+        duration=_number(tab, "duration", "reference", 1.0, lo=0.0, lo_open=True),
+        hold=_number(tab, "hold", "reference", 0.0, lo=0.0),
+        velocity=_number(tab, "velocity", "reference", 0.0),
+    )
+
+
+def _initial(doc: Mapping, nq: int) -> Initial:
+    tab = _table(doc, "initial")
+    _no_extra(tab, "initial", {"q", "qd"}, "initial")
+    zeros = (0.0,) * nq
+    return Initial(
+        q=_vector(tab, "q", "initial", nq, zeros), qd=_vector(tab, "qd", "initial", nq, zeros)
+    )
+
+
+def _sim(doc: Mapping) -> Sim:
+    tab = _table(doc, "sim")
+    _no_extra(tab, "sim", {"duration", "substeps", "bound"}, "sim")
+    return Sim(
+        duration=_number(tab, "duration", "sim", 5.0, lo=0.0, lo_open=True),
+        substeps=_integer(tab, "substeps", "sim", 10, lo=1),
+        bound=_number(tab, "bound", "sim", 1.0e3, lo=0.0, lo_open=True),
+    )
+
+
+def _system(doc: Mapping) -> DdeSystem:
+    tab = _table(doc, "system", required=True)
+    _no_extra(tab, "system", {"kind", "A0", "delay"}, "system")
+    _string(tab, "kind", "system", choices=("dde",))
+    a0 = _matrix(tab, "A0", "system")
+    n = len(a0)
+    raw = tab.get("delay", [])
+    if not isinstance(raw, list):
+        _raise("system.delay", "an array of tables [[system.delay]] with tau and A", raw)
+    delays = []
+    for i, d in enumerate(raw):
+        where = f"system.delay[{i}]"
+        if not isinstance(d, dict):
+            _raise(where, "a table with tau and A", d)
+        _no_extra(d, where, {"tau", "A"}, "delay")
+        tau = _number(d, "tau", where, lo=0.0)
+        a = _matrix(d, "A", where, n)
+        delays.append((tau, a))
+    return DdeSystem(a0, tuple(delays))
+
+
+# ----------------------------------------------------------------------------- entry points
+_TOP_CLOSED = {
+    "schema",
+    "name",
+    "description",
+    "provenance",
+    "plant",
+    "sensor",
+    "actuator",
+    "controller",
+    "loop",
+    "reference",
+    "initial",
+    "sim",
+}
+_TOP_DDE = {"schema", "name", "description", "provenance", "system"}
+
+
+def from_dict(doc: Mapping, path: str | None = None) -> Scenario:
+    """Validate a parsed TOML document."""
+    if not isinstance(doc, Mapping):
+        _raise("scenario", "a TOML table", doc)
+    schema = _integer(doc, "schema", "", lo=SCHEMA, hi=SCHEMA)
+    name = _string(doc, "name", "")
+    if not _NAME_RE.match(name):
+        _raise("name", "a name of [a-z0-9_-] characters", name)
+    description = _string(doc, "description", "", "")
+    prov = _provenance(doc)
+    if "system" in doc:
+        _no_extra(
+            doc,
+            "",
+            _TOP_DDE,
+            "top-level (a bare DDE has only schema, name, description, provenance, system)",
+        )
+        return Scenario(
+            schema, name, description, "dde", provenance=prov, system=_system(doc), path=path
+        )
+    _no_extra(doc, "", _TOP_CLOSED, "top-level")
+    plant = _plant(doc)
+    controller = _controller(doc, plant)
+    return Scenario(
+        schema=schema,
+        name=name,
+        description=description,
+        kind="closed_loop",
+        provenance=prov,
+        plant=plant,
+        sensor=_sensor(doc),
+        actuator=_actuator(doc),
+        controller=controller,
+        loop=_loop(doc),
+        reference=_reference(doc),
+        initial=_initial(doc, plant.n_coords),
+        sim=_sim(doc),
+        path=path,
+    )
+
+
+def loads(text: str, path: str | None = None) -> Scenario:
+    """Parse and validate scenario TOML text."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(path or "scenario", "valid TOML", str(exc)) from exc
+    return from_dict(doc, path)
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(p), "a readable scenario file", exc.strerror or str(exc)) from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(p), "UTF-8 text", str(exc)) from exc
+    return loads(text, str(p))

@@ -123,6 +123,11 @@ def generate(dbc: Path, seed: int, per_message: int) -> str:
     out.append("")
     out.append(f"#define TAU_CAN_VEC_N_MESSAGES {len(db.messages)}u")
     out.append("")
+    index = db.get_message_by_name("SetParam").get_signal_by_name("Index")
+    out.append("/* X(index, name) for every parameter named in the DBC (SetParam.Index choices). */")
+    out.append("#define TAU_CAN_VEC_PARAMS(X) \\")
+    out.append(" \\\n".join(f"    X({int(k)}u, {v})" for k, v in sorted(index.choices.items())))
+    out.append("")
     out.append("#endif /* TAU_CAN_VECTORS_H */")
     return "\n".join(out) + "\n"
 

@@ -1,0 +1,40 @@
+# mk/sim.mk — the C plant simulator (sim/ + firmware in the loop through firmware/port/native/).
+#
+# libtausim.a (static, for tests/sim) is built by the top-level Makefile. Here: the position-
+# independent shared library the host loads through ctypes (tauctl sim), and the bench step.
+
+PIC_OBJS := $(call objs,native-pic,$(FW_SRCS) $(SIM_SRCS))
+
+$(BUILD)/native-pic/obj/%.o: %.c | gen-c
+	@mkdir -p $(@D)
+	@$(if $(Q),echo "  CC [native-pic] $<";)
+	$(Q)$(CC) $(NATIVE_CFLAGS) -fPIC -c $< -o $@
+
+$(BUILD)/native/libtausim.so: $(PIC_OBJS)
+	@mkdir -p $(@D)
+	@$(if $(Q),echo "  LD $@";)
+	$(Q)$(CC) -shared -o $@ $^ -lm
+
+-include $(PIC_OBJS:.o=.d)
+
+SIM_TEST_BINS := $(patsubst tests/sim/%.c,$(BUILD)/native/simtests/%,$(SIM_TESTS))
+
+.PHONY: sim-lib sim-ctest sim-pytest bench-sim
+
+## sim-lib: build build/native/libtausim.so, the simulator library that `tauctl sim` loads
+sim-lib: $(BUILD)/native/libtausim.so
+
+## sim-ctest: build and run only the closed-loop simulator tests (tests/sim, cmocka)
+sim-ctest: $(SETUP_STAMP) $(SIM_TEST_BINS)
+	$(Q)scripts/run_ctests.sh native $(SIM_TEST_BINS)
+
+## sim-pytest: the host side of the simulator (tests/host -k sim)
+sim-pytest: $(SETUP_STAMP) $(BUILD)/native/libtausim.so
+	$(Q)$(PY) -m pytest tests/host -q -k sim
+
+BENCH_STEPS += bench-sim
+
+## bench-sim: simulator throughput per shipped scenario at 1 kHz, and the jitcdde peer -> build/bench.d/sim.json
+bench-sim: $(SETUP_STAMP) $(BUILD)/native/libtausim.so
+	@mkdir -p $(BUILD)/bench.d
+	$(Q)$(PY) scripts/bench_sim.py --out $(BUILD)/bench.d/sim.json

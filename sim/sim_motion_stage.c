@@ -1,0 +1,144 @@
+/* sim_motion_stage.c — mass with LuGre friction, ETDRK4 on the bristle state (see header). */
+#include "sim_motion_stage.h"
+
+#include <math.h>
+
+#include "sim_rk4.h"
+
+#define SPLIT_LIMIT 0.5 /* max explicit stiffness times h before a step is halved */
+#define MAX_DEPTH 12    /* at most 4096 pieces per step */
+
+void sim_motion_stage_from_table(sim_motion_stage_t *p, double mt, double omega0, double X0,
+                                 double sigma0, double sigma1, double sigma2, double fc, double fs,
+                                 double a)
+{
+    const double w2 = omega0 * omega0;
+    p->mt = mt;
+    p->sigma0 = sigma0 * mt * w2;
+    p->sigma1 = sigma1 * mt * omega0;
+    p->sigma2 = sigma2 * mt * omega0;
+    p->fc = fc * mt * X0 * w2;
+    p->fs = fs * mt * X0 * w2;
+    p->a_t = a / (omega0 * X0);
+    p->u_max = 0.0;
+}
+
+void sim_motion_stage_defaults(sim_motion_stage_t *p)
+{
+    sim_motion_stage_from_table(p, 1.0, 115.5, 0.00073, 110.0, 1.37, 0.0823, 0.35, 0.44, 2.5);
+}
+
+double sim_motion_stage_g(const sim_motion_stage_t *p, double V)
+{
+    return p->fc + (p->fs - p->fc) * exp(-p->a_t * fabs(V));
+}
+
+static double clamp_u(const sim_motion_stage_t *p, double u)
+{
+    if (p->u_max > 0.0) {
+        return (u > p->u_max) ? p->u_max : ((u < -p->u_max) ? -p->u_max : u);
+    }
+    return u;
+}
+
+/* lambda(V) = sigma0 |V| / g(V) [1/s] */
+static double lambda_of(const sim_motion_stage_t *p, double V)
+{
+    return p->sigma0 * fabs(V) / sim_motion_stage_g(p, V);
+}
+
+void sim_motion_stage_derivs(const void *params, const double *x, double u, double *dx)
+{
+    const sim_motion_stage_t *p = params;
+    const double V = x[1];
+    const double zd = V - lambda_of(p, V) * x[2];
+    const double F = p->sigma0 * x[2] + p->sigma1 * zd + p->sigma2 * V;
+    dx[0] = V;
+    dx[1] = (clamp_u(p, u) - F) / p->mt;
+    dx[2] = zd;
+}
+
+double sim_motion_stage_friction(const sim_motion_stage_t *p, const double *x)
+{
+    const double V = x[1];
+    const double zd = V - lambda_of(p, V) * x[2];
+    return p->sigma0 * x[2] + p->sigma1 * zd + p->sigma2 * V;
+}
+
+/* N(x) = f(x) - L x with L = diag(0, 0, -lam0); also returns lambda(V) at x. */
+static double nonlin(const sim_motion_stage_t *p, const double *x, double u, double lam0,
+                     double *n)
+{
+    const double V = x[1];
+    const double lam = lambda_of(p, V);
+    const double zd = V - lam * x[2];
+    const double F = p->sigma0 * x[2] + p->sigma1 * zd + p->sigma2 * V;
+    n[0] = V;
+    n[1] = (u - F) / p->mt;
+    n[2] = V - (lam - lam0) * x[2];
+    return lam;
+}
+
+/* One ETDRK4 step; returns the largest |lambda(stage) - lam0| * h seen (for the split test). */
+static double etdrk4(const sim_motion_stage_t *p, const double *x, double u, double h,
+                     double *out)
+{
+    const double lam0 = lambda_of(p, x[1]);
+    const double xh = -lam0 * h;
+    double e2, p1h, q1, q2, q3, dummy2, dummy3;
+    sim_phi123(0.5 * xh, &p1h, &dummy2, &dummy3);
+    sim_phi123(xh, &q1, &q2, &q3);
+    e2 = exp(0.5 * xh);
+    const double e1 = e2 * e2;
+    const double hh = 0.5 * h;
+    const double cz = hh * p1h; /* (e^{-lam0 h/2} - 1) / (-lam0) */
+    const double f1 = h * (q1 - 3.0 * q2 + 4.0 * q3);
+    const double f2 = h * (2.0 * q2 - 4.0 * q3);
+    const double f3 = h * (4.0 * q3 - q2);
+
+    double nn[3], na[3], nb[3], nc[3], a[3], b[3], c[3];
+    double dl = 0.0, lam;
+    nonlin(p, x, u, lam0, nn);
+    a[0] = x[0] + hh * nn[0];
+    a[1] = x[1] + hh * nn[1];
+    a[2] = e2 * x[2] + cz * nn[2];
+    lam = nonlin(p, a, u, lam0, na);
+    dl = fmax(dl, fabs(lam - lam0));
+    b[0] = x[0] + hh * na[0];
+    b[1] = x[1] + hh * na[1];
+    b[2] = e2 * x[2] + cz * na[2];
+    lam = nonlin(p, b, u, lam0, nb);
+    dl = fmax(dl, fabs(lam - lam0));
+    c[0] = x[0] + h * nb[0];
+    c[1] = x[1] + h * nb[1];
+    c[2] = e2 * a[2] + cz * (2.0 * nb[2] - nn[2]);
+    lam = nonlin(p, c, u, lam0, nc);
+    dl = fmax(dl, fabs(lam - lam0));
+    const double h6 = h / 6.0;
+    out[0] = x[0] + h6 * (nn[0] + 2.0 * (na[0] + nb[0]) + nc[0]);
+    out[1] = x[1] + h6 * (nn[1] + 2.0 * (na[1] + nb[1]) + nc[1]);
+    out[2] = e1 * x[2] + f1 * nn[2] + f2 * (na[2] + nb[2]) + f3 * nc[2];
+    /* Explicit stiffness left: the lambda drift, and the V-z loop gain sqrt(sigma1 lam / mt)
+     * (the sigma1 z' term couples the fast bristle mode into the explicitly treated V). */
+    const double lmax = fmax(lam0, lam0 + dl);
+    return fmax(dl, sqrt(p->sigma1 * lmax / p->mt)) * h;
+}
+
+static void step_rec(const sim_motion_stage_t *p, double *x, double u, double h, int depth)
+{
+    double out[3];
+    const double stiff = etdrk4(p, x, u, h, out);
+    if (stiff > SPLIT_LIMIT && depth < MAX_DEPTH) {
+        step_rec(p, x, u, 0.5 * h, depth + 1);
+        step_rec(p, x, u, 0.5 * h, depth + 1);
+        return;
+    }
+    x[0] = out[0];
+    x[1] = out[1];
+    x[2] = out[2];
+}
+
+void sim_motion_stage_step(const sim_motion_stage_t *p, double *x, double u, double h)
+{
+    step_rec(p, x, clamp_u(p, u), h, 0);
+}

@@ -1,0 +1,232 @@
+/* sim_runner.c — sampled-data closed loop (see sim_runner.h). */
+#include "sim_runner.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define FRAC_EPS 1e-9 /* delays within 1e-9 periods of a multiple of Ts count as that multiple */
+
+int64_t sim_run_periods(const sim_run_cfg_t *cfg)
+{
+    return (int64_t)llround(cfg->duration * cfg->rate_hz);
+}
+
+int sim_run_columns(const sim_plant_t *p)
+{
+    return 1 + p->n_states + p->n_coords + 4;
+}
+
+/* Split a delay [s] into whole periods m and a fraction f in [0, 1). */
+static void split_delay(double delay, double rate, int64_t *m, double *f)
+{
+    const double periods = delay * rate;
+    double w = floor(periods + FRAC_EPS);
+    double fr = periods - w;
+    if (fr < FRAC_EPS) {
+        fr = 0.0;
+    }
+    *m = (int64_t)w;
+    *f = fr;
+}
+
+tau_err_t sim_run_check(const sim_run_cfg_t *cfg)
+{
+    if (!(cfg->rate_hz > 0.0) || !isfinite(cfg->rate_hz) || !(cfg->duration > 0.0) ||
+        !isfinite(cfg->duration) || cfg->substeps < 1 || !(cfg->sense_delay >= 0.0) ||
+        !(cfg->act_delay >= 0.0) || !(cfg->act_limit >= 0.0) || !(cfg->encoder_cpr >= 0.0) ||
+        !(cfg->noise_std >= 0.0) || !(cfg->bound >= 0.0) || !isfinite(cfg->sense_delay) ||
+        !isfinite(cfg->act_delay)) {
+        return TAU_ERR_RANGE;
+    }
+    int64_t ms, ma;
+    double fs, fa;
+    split_delay(cfg->sense_delay, cfg->rate_hz, &ms, &fs);
+    split_delay(cfg->act_delay + (cfg->computation_delay ? 1.0 / cfg->rate_hz : 0.0),
+                cfg->rate_hz, &ma, &fa);
+    if (ms + 2 > (int64_t)SIM_HIST_MAX || ma + 2 > (int64_t)SIM_HIST_MAX) {
+        return TAU_ERR_RANGE;
+    }
+    return TAU_OK;
+}
+
+static uint32_t ring_size(int64_t need)
+{
+    uint32_t n = 4;
+    while ((int64_t)n < need) {
+        n <<= 1;
+    }
+    return n;
+}
+
+typedef struct {
+    double off; /* offset within the period [s] */
+    int what;   /* 1 = input switch, 2 = sensing instant */
+} split_t;
+
+tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
+                  double *rows, int64_t max_rows, sim_run_result_t *res)
+{
+    tau_err_t err = sim_run_check(cfg);
+    if (err != TAU_OK) {
+        return err;
+    }
+    const double Ts = 1.0 / cfg->rate_hz;
+    const int64_t n_periods = sim_run_periods(cfg);
+    const int nc = p->n_coords;
+    const int ncol = sim_run_columns(p);
+    int rotary = cfg->encoder_rotary;
+    if (rotary < 0) {
+        rotary = (p->kind == SIM_PLANT_FLEXIBLE_JOINT || p->kind == SIM_PLANT_TWO_LINK_ARM);
+    }
+    const double span = rotary ? SIM_TWO_PI : 1.0;
+
+    int64_t ms, ma;
+    double fs, fa;
+    split_delay(cfg->sense_delay, cfg->rate_hz, &ms, &fs);
+    split_delay(cfg->act_delay + (cfg->computation_delay ? Ts : 0.0), cfg->rate_hz, &ma, &fa);
+
+    /* Sensing history: entry j holds q, q' at s_j = t_j - fs Ts; commands: entry k holds u_k. */
+    const uint32_t hs = ring_size(ms + 2), hu = ring_size(ma + 2);
+    double *hq = malloc(sizeof(double) * hs * (size_t)nc * 2u);
+    double *hcmd = malloc(sizeof(double) * hu);
+    if (!hq || !hcmd) {
+        free(hq);
+        free(hcmd);
+        return TAU_ERR_CAPACITY;
+    }
+    double q0[SIM_MAX_COORDS], qd0[SIM_MAX_COORDS];
+    sim_plant_coords(p, q0, qd0);
+    for (uint32_t j = 0; j < hs; j++) {
+        memcpy(hq + (size_t)j * nc * 2, q0, sizeof(double) * nc);
+        memcpy(hq + (size_t)j * nc * 2 + nc, qd0, sizeof(double) * nc);
+    }
+    for (uint32_t j = 0; j < hu; j++) {
+        hcmd[j] = 0.0;
+    }
+
+    /* Split points inside a period, sorted. */
+    split_t sp[2];
+    int nsp = 0;
+    if (fa > 0.0) {
+        sp[nsp++] = (split_t){fa * Ts, 1};
+    }
+    if (fs > 0.0) {
+        sp[nsp++] = (split_t){(1.0 - fs) * Ts, 2};
+    }
+    if (nsp == 2 && sp[1].off < sp[0].off) {
+        split_t t = sp[0];
+        sp[0] = sp[1];
+        sp[1] = t;
+    }
+
+    sim_rng_t rng;
+    sim_rng_seed(&rng, cfg->seed);
+    sim_sample_t smp;
+    memset(&smp, 0, sizeof(smp));
+    smp.n = nc;
+    smp.quantized = cfg->encoder_cpr > 0.0;
+
+    res->status = SIM_RUN_OK;
+    res->n_rows = 0;
+    res->t_end = 0.0;
+    for (int64_t k = 0; k < n_periods; k++) {
+        const double tk = (double)k * Ts;
+        if (fs == 0.0) { /* s_k = t_k: record before the period */
+            double *e = hq + (size_t)((uint64_t)k & (hs - 1u)) * nc * 2;
+            sim_plant_coords(p, e, e + nc);
+        }
+        /* 1. Sample s_{k - ms}; indices <= 0 are the initial state (pre-filled). */
+        const int64_t j = k - ms;
+        const double *e = (j >= 0) ? hq + (size_t)((uint64_t)j & (hs - 1u)) * nc * 2 : NULL;
+        for (int i = 0; i < nc; i++) {
+            double q = e ? e[i] : q0[i];
+            smp.qd[i] = e ? e[nc + i] : qd0[i];
+            if (cfg->noise_std > 0.0) {
+                q += cfg->noise_std * sim_rng_normal(&rng);
+            }
+            if (smp.quantized) {
+                smp.counts[i] = sim_encoder_count(q, cfg->encoder_cpr, span);
+                q = sim_encoder_position(smp.counts[i], cfg->encoder_cpr, span);
+            }
+            smp.q[i] = q;
+        }
+        smp.k = k;
+        smp.t = tk;
+        sim_reference_eval(&cfg->ref, tk, smp.r);
+
+        /* 2. Compute. */
+        double u = 0.0;
+        uint32_t status = 0;
+        if (ctrl) {
+            ctrl(ctx, &smp, &u, &status);
+        }
+        const int bad_u = !isfinite(u);
+        if (bad_u) {
+            u = 0.0;
+        }
+        if (cfg->act_limit > 0.0) {
+            u = (u > cfg->act_limit) ? cfg->act_limit : ((u < -cfg->act_limit) ? -cfg->act_limit : u);
+        }
+        hcmd[(uint64_t)k & (hu - 1u)] = u;
+
+        /* 3. Inputs on the two sides of the switching instant. */
+        const int64_t i0 = k - ma - 1, i1 = k - ma;
+        const double u_before = (fa > 0.0) ? ((i0 >= 0) ? hcmd[(uint64_t)i0 & (hu - 1u)] : 0.0)
+                                           : ((i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0);
+        const double u_after = (i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0;
+
+        if (rows && res->n_rows < max_rows) {
+            double *row = rows + (size_t)res->n_rows * (size_t)ncol;
+            int c = 0;
+            row[c++] = tk;
+            for (int i = 0; i < p->n_states; i++) {
+                row[c++] = p->x[i];
+            }
+            for (int i = 0; i < nc; i++) {
+                row[c++] = smp.q[i];
+            }
+            row[c++] = smp.r[0];
+            row[c++] = bad_u ? NAN : u;
+            row[c++] = u_before;
+            row[c++] = (double)status;
+            res->n_rows++;
+        }
+        if (bad_u) {
+            res->status = SIM_RUN_CTRL_FAULT;
+            res->t_end = tk;
+            break;
+        }
+
+        /* 4. Integrate piecewise over the period. */
+        double off = 0.0, uin = u_before;
+        for (int s = 0; s <= nsp; s++) {
+            const double end = (s < nsp) ? sp[s].off : Ts;
+            const double len = end - off;
+            if (len > 0.0) {
+                int nsub = (int)ceil((double)cfg->substeps * len / Ts - 1e-9);
+                if (nsub < 1) {
+                    nsub = 1;
+                }
+                sim_plant_advance(p, uin, len, nsub);
+            }
+            off = end;
+            if (s < nsp) {
+                if (sp[s].what == 1) {
+                    uin = u_after;
+                } else { /* s_{k+1} = t_{k+1} - fs Ts lies here */
+                    double *en = hq + (size_t)((uint64_t)(k + 1) & (hs - 1u)) * nc * 2;
+                    sim_plant_coords(p, en, en + nc);
+                }
+            }
+        }
+        res->t_end = tk + Ts;
+        if (!sim_plant_ok(p, cfg->bound)) {
+            res->status = SIM_RUN_DIVERGED;
+            break;
+        }
+    }
+    free(hq);
+    free(hcmd);
+    return TAU_OK;
+}

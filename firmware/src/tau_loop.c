@@ -1,0 +1,784 @@
+/* tau_loop.c — the control loop (see tau_loop.h for the tick, the fault model and the ISR/thread
+ * contract). */
+#include "tau/tau_loop.h"
+
+#include <stddef.h>
+
+#include "tau/tau_hal.h"
+
+/* Compiler barrier: the ISR/thread hand-over relies on volatile flags being written after (and
+ * read before) the plain data they guard. Single core: the hardware keeps program order for
+ * an interrupt on the same core, so only the compiler has to be stopped from reordering. */
+#if defined(__GNUC__)
+#define BARRIER() __asm__ __volatile__("" ::: "memory")
+#else
+#define BARRIER() ((void)0)
+#endif
+
+#define CTRL_STATUS_MASK 0xffu /* controller bits copied into the loop status */
+
+/* ------------------------------------------------------------------ helpers */
+
+static void zero_bytes(void *p, size_t n)
+{
+    unsigned char *b = p;
+    for (size_t i = 0; i < n; i++) {
+        b[i] = 0;
+    }
+}
+
+static tau_gain_t unit_gain(void)
+{
+    tau_gain_t g = {(int32_t)1 << 30, 30};
+    return g;
+}
+
+static bool storage_ok(const tau_loop_storage_t *st, unsigned line, uint32_t delay)
+{
+    return st->buf[line] != NULL && delay < st->capacity[line];
+}
+
+/* Line index of each delayed term of a PR config (l-th distinct src, in order of first
+ * appearance), as tau_pr numbers its lines. Returns the number of lines. */
+static uint32_t pr_line_map(const tau_pr_cfg_t *c, uint8_t line_of[TAU_PR_MAX_DELAYED])
+{
+    uint8_t srcs[TAU_PR_MAX_DELAYED];
+    uint32_t n = 0;
+    for (uint32_t j = 0; j < c->n_delayed && j < TAU_PR_MAX_DELAYED; j++) {
+        uint32_t l = 0;
+        while (l < n && srcs[l] != c->d[j].src) {
+            l++;
+        }
+        if (l == n) {
+            srcs[n++] = c->d[j].src;
+        }
+        line_of[j] = (uint8_t)l;
+    }
+    return n;
+}
+
+/* Validate a controller config as its init would, without touching the live delay buffers: the
+ * delays are checked against the loop's storage here, then init runs on a scratch state with
+ * the delays zeroed over one-sample scratch lines. */
+static tau_err_t check_pd(const tau_loop_storage_t *st, const tau_pd_cfg_t *cfg)
+{
+    if (!storage_ok(st, 0, cfg->delay)) {
+        return TAU_ERR_RANGE;
+    }
+    tau_pd_cfg_t c = *cfg;
+    c.delay = 0;
+    int32_t scratch[1];
+    tau_pd_t tmp;
+    return tau_pd_init(&tmp, &c, scratch, 1);
+}
+
+static tau_err_t check_pid(const tau_loop_storage_t *st, const tau_pid_tdf_cfg_t *cfg)
+{
+    if (!storage_ok(st, 0, cfg->delay)) {
+        return TAU_ERR_RANGE;
+    }
+    tau_pid_tdf_cfg_t c = *cfg;
+    c.delay = 0;
+    int32_t scratch[1];
+    tau_pid_tdf_t tmp;
+    return tau_pid_tdf_init(&tmp, &c, scratch, 1);
+}
+
+static tau_err_t check_pr(const tau_loop_storage_t *st, const tau_pr_cfg_t *cfg)
+{
+    if (cfg->n_states == 0 || cfg->n_states > TAU_LOOP_N_STATES ||
+        cfg->n_delayed > TAU_PR_MAX_DELAYED) {
+        return TAU_ERR_CONFIG;
+    }
+    uint8_t line_of[TAU_PR_MAX_DELAYED];
+    uint32_t n_lines = pr_line_map(cfg, line_of);
+    if (n_lines > TAU_LOOP_N_DELAY) {
+        return TAU_ERR_CONFIG;
+    }
+    tau_pr_cfg_t c = *cfg;
+    for (uint32_t j = 0; j < cfg->n_delayed; j++) {
+        if (!storage_ok(st, line_of[j], cfg->d[j].delay)) {
+            return TAU_ERR_RANGE;
+        }
+        c.d[j].delay = 0;
+    }
+    int32_t scratch[TAU_PR_MAX_DELAYED][1];
+    int32_t *const bufs[TAU_PR_MAX_DELAYED] = {scratch[0], scratch[1], scratch[2], scratch[3]};
+    const uint32_t caps[TAU_PR_MAX_DELAYED] = {1, 1, 1, 1};
+    tau_pr_t tmp;
+    return tau_pr_init(&tmp, &c, bufs, caps);
+}
+
+static tau_err_t check_rec(const tau_loop_storage_t *st, const tau_receptance_cfg_t *cfg)
+{
+    if (cfg->n == 0 || cfg->n > TAU_LOOP_N_ENC) {
+        return TAU_ERR_CONFIG;
+    }
+    if (!storage_ok(st, 0, cfg->delay_f) || !storage_ok(st, 1, cfg->delay_g)) {
+        return TAU_ERR_RANGE;
+    }
+    tau_receptance_cfg_t c = *cfg;
+    c.delay_f = 0;
+    c.delay_g = 0;
+    int32_t sf[1], sg[1];
+    tau_receptance_t tmp;
+    return tau_receptance_init(&tmp, &c, sf, 1, sg, 1);
+}
+
+static bool limit_ok(tau_q31_t lim)
+{
+    return lim >= 0;
+}
+
+static void vel_cfg_of(const tau_loop_cfg_t *cfg, tau_vel_cfg_t v[TAU_LOOP_N_ENC])
+{
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        v[i].scale = cfg->vel_scale[i];
+        v[i].beta = cfg->vel_alpha;
+    }
+}
+
+/* ------------------------------------------------------------------ config */
+
+void tau_loop_cfg_default(tau_loop_cfg_t *cfg, uint32_t period_us)
+{
+    zero_bytes(cfg, sizeof *cfg);
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        cfg->enc_offset[i] = 0;
+        cfg->enc_scale[i] = unit_gain();
+        cfg->vel_scale[i] = unit_gain();
+        cfg->pos_limit[i] = TAU_Q31_MAX;
+        cfg->vel_limit[i] = TAU_Q31_MAX;
+    }
+    cfg->vel_alpha = TAU_Q31_MAX;
+    cfg->n_analog = 0;
+    for (unsigned i = 0; i < TAU_LOOP_N_ANALOG; i++) {
+        cfg->analog_limit[i] = TAU_Q31_MAX;
+    }
+    for (unsigned i = 0; i < TAU_LOOP_REF_N; i++) {
+        cfg->ref_limit[i] = TAU_Q31_MAX;
+    }
+    cfg->u_ff_limit = TAU_Q31_MAX;
+    cfg->u_min = -TAU_Q31_MAX;
+    cfg->u_max = TAU_Q31_MAX;
+    cfg->watchdog_ticks = tau_loop_watchdog_ticks(TAU_LOOP_WATCHDOG_DEFAULT_MS, period_us);
+    cfg->kind = TAU_LOOP_CTRL_NONE;
+    cfg->channel = 0;
+}
+
+uint32_t tau_loop_watchdog_ticks(uint32_t timeout_ms, uint32_t period_us)
+{
+    if (timeout_ms == 0 || period_us == 0) {
+        return 0;
+    }
+    uint64_t us = (uint64_t)timeout_ms * 1000u;
+    uint64_t t = (us + period_us - 1u) / period_us;
+    if (t > UINT32_MAX) {
+        t = UINT32_MAX;
+    }
+    return (uint32_t)t;
+}
+
+static tau_err_t check_cfg(const tau_loop_storage_t *st, const tau_loop_cfg_t *cfg)
+{
+    if ((uint32_t)cfg->kind >= (uint32_t)TAU_LOOP_CTRL_COUNT) {
+        return TAU_ERR_CONFIG;
+    }
+    if (cfg->channel >= TAU_LOOP_N_ENC || cfg->n_analog > TAU_LOOP_N_ANALOG ||
+        cfg->u_min > cfg->u_max || !limit_ok(cfg->u_ff_limit)) {
+        return TAU_ERR_RANGE;
+    }
+    tau_vel_cfg_t vc[TAU_LOOP_N_ENC];
+    vel_cfg_of(cfg, vc);
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        tau_vel_t tmp;
+        if (tau_gain_check(cfg->enc_scale[i]) != TAU_OK || tau_vel_init(&tmp, &vc[i]) != TAU_OK ||
+            !limit_ok(cfg->pos_limit[i]) || !limit_ok(cfg->vel_limit[i])) {
+            return TAU_ERR_RANGE;
+        }
+    }
+    for (unsigned i = 0; i < cfg->n_analog; i++) {
+        if (!limit_ok(cfg->analog_limit[i])) {
+            return TAU_ERR_RANGE;
+        }
+    }
+    for (unsigned i = 0; i < TAU_LOOP_REF_N; i++) {
+        if (!limit_ok(cfg->ref_limit[i])) {
+            return TAU_ERR_RANGE;
+        }
+    }
+    const tau_loop_ctrl_cfg_t *c = &cfg->ctrl;
+    tau_err_t e;
+    switch (cfg->kind) {
+    case TAU_LOOP_CTRL_PD:
+        return check_pd(st, &c->pd);
+    case TAU_LOOP_CTRL_PR:
+        return check_pr(st, &c->pr);
+    case TAU_LOOP_CTRL_PID_TDF:
+        return check_pid(st, &c->pid);
+    case TAU_LOOP_CTRL_FBLIN_PR:
+        e = tau_fblin_cfg_check(&c->fblin);
+        return (e != TAU_OK) ? e : check_pr(st, &c->pr);
+    case TAU_LOOP_CTRL_FBLIN_FS:
+        e = tau_fblin_cfg_check(&c->fblin);
+        return (e != TAU_OK) ? e : tau_fblin_fs_check(&c->fs);
+    case TAU_LOOP_CTRL_RECEPTANCE:
+        return check_rec(st, &c->rec);
+    case TAU_LOOP_CTRL_NONE:
+    default:
+        return TAU_OK;
+    }
+}
+
+tau_err_t tau_loop_cfg_check(const tau_loop_t *loop, const tau_loop_cfg_t *cfg)
+{
+    if (loop == NULL || cfg == NULL) {
+        return TAU_ERR_NULL;
+    }
+    return check_cfg(&loop->storage, cfg);
+}
+
+/* Bind the controller state(s) to cfg nc. With the same kind as oc, gains are swapped by the
+ * controller's set_cfg (history kept); otherwise, or if set_cfg refuses (structure changed), the
+ * controller is re-initialised over the storage (history 0). [isr or init] */
+static tau_err_t ctrl_bind(tau_loop_t *L, const tau_loop_cfg_t *nc, const tau_loop_cfg_t *oc)
+{
+    const tau_loop_storage_t *st = &L->storage;
+    const tau_loop_ctrl_cfg_t *c = &nc->ctrl;
+    bool same = (oc != NULL) && (oc->kind == nc->kind);
+    tau_err_t e = TAU_OK;
+    switch (nc->kind) {
+    case TAU_LOOP_CTRL_PD:
+        if (!same || tau_pd_set_cfg(&L->ctrl.pd, &c->pd) != TAU_OK) {
+            e = tau_pd_init(&L->ctrl.pd, &c->pd, st->buf[0], st->capacity[0]);
+        }
+        break;
+    case TAU_LOOP_CTRL_PR:
+    case TAU_LOOP_CTRL_FBLIN_PR:
+        if (!same || tau_pr_set_cfg(&L->ctrl.pr, &c->pr) != TAU_OK) {
+            e = tau_pr_init(&L->ctrl.pr, &c->pr, st->buf, st->capacity);
+        }
+        if (e == TAU_OK && nc->kind == TAU_LOOP_CTRL_FBLIN_PR) {
+            e = tau_fblin_init(&L->ctrl.fblin, &c->fblin);
+        }
+        break;
+    case TAU_LOOP_CTRL_PID_TDF:
+        if (!same || tau_pid_tdf_set_cfg(&L->ctrl.pid, &c->pid) != TAU_OK) {
+            e = tau_pid_tdf_init(&L->ctrl.pid, &c->pid, st->buf[0], st->capacity[0]);
+        }
+        break;
+    case TAU_LOOP_CTRL_RECEPTANCE:
+        if (!same || tau_receptance_set_cfg(&L->ctrl.rec, &c->rec) != TAU_OK) {
+            e = tau_receptance_init(&L->ctrl.rec, &c->rec, st->buf[0], st->capacity[0],
+                                    st->buf[1], st->capacity[1]);
+        }
+        break;
+    case TAU_LOOP_CTRL_FBLIN_FS:
+        e = tau_fblin_init(&L->ctrl.fblin, &c->fblin);
+        break;
+    case TAU_LOOP_CTRL_NONE:
+    default:
+        break;
+    }
+    return e;
+}
+
+static void ctrl_reset(tau_loop_t *L, tau_loop_ctrl_t kind)
+{
+    switch (kind) {
+    case TAU_LOOP_CTRL_PD:
+        tau_pd_reset(&L->ctrl.pd);
+        break;
+    case TAU_LOOP_CTRL_PR:
+        tau_pr_reset(&L->ctrl.pr);
+        break;
+    case TAU_LOOP_CTRL_FBLIN_PR:
+        tau_pr_reset(&L->ctrl.pr);
+        tau_fblin_reset(&L->ctrl.fblin);
+        break;
+    case TAU_LOOP_CTRL_PID_TDF:
+        tau_pid_tdf_reset(&L->ctrl.pid);
+        break;
+    case TAU_LOOP_CTRL_RECEPTANCE:
+        tau_receptance_reset(&L->ctrl.rec);
+        break;
+    case TAU_LOOP_CTRL_FBLIN_FS:
+        tau_fblin_reset(&L->ctrl.fblin);
+        break;
+    case TAU_LOOP_CTRL_NONE:
+    default:
+        break;
+    }
+}
+
+/* ------------------------------------------------------------------ init */
+
+tau_err_t tau_loop_init(tau_loop_t *loop, const tau_loop_cfg_t *cfg,
+                        const tau_loop_storage_t *storage)
+{
+    if (loop == NULL || cfg == NULL || storage == NULL) {
+        return TAU_ERR_NULL;
+    }
+    for (unsigned i = 0; i < TAU_LOOP_N_DELAY; i++) {
+        uint32_t cap = storage->capacity[i];
+        if (cap == 0) {
+            continue;
+        }
+        if (storage->buf[i] == NULL) {
+            return TAU_ERR_NULL;
+        }
+        if ((cap & (cap - 1u)) != 0 || cap > TAU_DELAY_MAX_CAPACITY) {
+            return TAU_ERR_CAPACITY;
+        }
+    }
+    tau_err_t e = check_cfg(storage, cfg);
+    if (e != TAU_OK) {
+        return e;
+    }
+    zero_bytes(loop, sizeof *loop);
+    loop->storage = *storage;
+    loop->slot_active = 0;
+    loop->slot_shadow = 1;
+    loop->slot_edit = 2;
+    loop->cfg[0] = *cfg;
+    loop->cfg[1] = *cfg;
+    loop->cfg[2] = *cfg;
+    loop->sp_held = true;
+    vel_cfg_of(&loop->cfg[0], loop->vcfg[0]);
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        e = tau_vel_init(&loop->vest[i], &loop->vcfg[0][i]);
+        if (e != TAU_OK) {
+            return e;
+        }
+    }
+    e = ctrl_bind(loop, &loop->cfg[0], NULL);
+    if (e != TAU_OK) {
+        return e;
+    }
+    tau_hal_actuator_write(0);
+    tau_hal_actuator_enable(false);
+    tau_hal_fault_set(false);
+    return TAU_OK;
+}
+
+/* ------------------------------------------------------------------ tick */
+
+static tau_q31_t sub_flag(tau_q31_t a, tau_q31_t b, uint32_t *st)
+{
+    return tau_sat_q31_flag((int64_t)a - b, st);
+}
+
+/* State x_src[n - N_j] of PR delayed term j, read from the controller's line after its step. */
+static tau_q31_t pr_delayed(const tau_pr_t *pr, const tau_pr_cfg_t *cfg, uint32_t j)
+{
+    uint8_t line_of[TAU_PR_MAX_DELAYED];
+    (void)pr_line_map(cfg, line_of);
+    return tau_delay_tap(&pr->line[line_of[j]], cfg->d[j].delay);
+}
+
+/* Run the controller of cfg: returns the output before the feed-forward/clamp stage; fills the
+ * telemetry's z and delayed fields; ORs controller status into *cst. *ff_done is set when the
+ * controller consumed u_ff itself. */
+static tau_q31_t run_ctrl(tau_loop_t *L, const tau_loop_cfg_t *cfg, const tau_loop_setpoint_t *sp,
+                          tau_loop_telemetry_t *t, uint32_t *cst, bool *ff_done)
+{
+    const tau_q31_t *r = sp->r;
+    const unsigned ch = cfg->channel;
+    tau_q31_t x[TAU_LOOP_N_STATES];
+    tau_q31_t u = 0;
+    *ff_done = false;
+    switch (cfg->kind) {
+    case TAU_LOOP_CTRL_PD: {
+        tau_q31_t e0 = sub_flag(L->pos[ch], r[0], cst);
+        tau_q31_t e1 = sub_flag(L->vel[ch], r[1], cst);
+        u = tau_pd_step(&L->ctrl.pd, e0, e1);
+        *cst |= L->ctrl.pd.status;
+        t->z[0] = e0;
+        t->z[1] = e1;
+        t->delayed[0] = tau_delay_read(&L->ctrl.pd.delay);
+        break;
+    }
+    case TAU_LOOP_CTRL_PID_TDF: {
+        u = tau_pid_tdf_step(&L->ctrl.pid, r[0], L->pos[ch]);
+        *cst |= L->ctrl.pid.status;
+        t->z[0] = sub_flag(L->pos[ch], r[0], cst);
+        t->z[1] = sub_flag(L->vel[ch], r[1], cst);
+        t->delayed[0] = tau_delay_read(&L->ctrl.pid.delay);
+        break;
+    }
+    case TAU_LOOP_CTRL_PR:
+    case TAU_LOOP_CTRL_RECEPTANCE: {
+        x[0] = sub_flag(L->pos[0], r[0], cst);
+        x[1] = sub_flag(L->vel[0], r[1], cst);
+        x[2] = sub_flag(L->pos[1], r[2], cst);
+        x[3] = sub_flag(L->vel[1], r[3], cst);
+        for (unsigned i = 0; i < TAU_LOOP_N_STATES; i++) {
+            t->z[i] = x[i];
+        }
+        if (cfg->kind == TAU_LOOP_CTRL_PR) {
+            u = tau_pr_step(&L->ctrl.pr, x);
+            *cst |= L->ctrl.pr.status;
+            for (uint32_t j = 0; j < cfg->ctrl.pr.n_delayed; j++) {
+                t->delayed[j] = pr_delayed(&L->ctrl.pr, &cfg->ctrl.pr, j);
+            }
+        } else {
+            const tau_q31_t q[2] = {x[0], x[2]};
+            const tau_q31_t qd[2] = {x[1], x[3]};
+            u = tau_receptance_step(&L->ctrl.rec, q, qd, sp->u_ff);
+            *cst |= L->ctrl.rec.status;
+            t->delayed[0] = tau_delay_read(&L->ctrl.rec.line_f);
+            t->delayed[1] = tau_delay_read(&L->ctrl.rec.line_g);
+            *ff_done = true;
+        }
+        break;
+    }
+    case TAU_LOOP_CTRL_FBLIN_PR:
+    case TAU_LOOP_CTRL_FBLIN_FS: {
+        const tau_q31_t xs[4] = {L->pos[0], L->vel[0], L->pos[1], L->vel[1]};
+        tau_fblin_t *fb = &L->ctrl.fblin;
+        tau_fblin_coords(fb, xs, t->z);
+        uint32_t est = 0;
+        for (unsigned i = 0; i < 4; i++) {
+            x[i] = sub_flag(t->z[i], r[i], &est);
+        }
+        tau_q31_t v;
+        if (cfg->kind == TAU_LOOP_CTRL_FBLIN_PR) {
+            v = tau_pr_step(&L->ctrl.pr, x);
+            est |= L->ctrl.pr.status;
+            for (uint32_t j = 0; j < cfg->ctrl.pr.n_delayed; j++) {
+                t->delayed[j] = pr_delayed(&L->ctrl.pr, &cfg->ctrl.pr, j);
+            }
+        } else {
+            v = tau_fblin_fs_law(&cfg->ctrl.fs, x, &est);
+        }
+        u = tau_fblin_output(fb, v, r[4]);
+        /* a clamp of the virtual input v is an intermediate saturation here; the fblin output
+         * clamp (+-v_max) is the controller's output saturation */
+        if (est & TAU_STATUS_SAT_OUT) {
+            est = (est & ~TAU_STATUS_SAT_OUT) | TAU_STATUS_SAT_ACC;
+        }
+        *cst |= est | fb->status;
+        break;
+    }
+    case TAU_LOOP_CTRL_NONE:
+    default:
+        break;
+    }
+    return u;
+}
+
+static void latch(tau_loop_t *L, uint32_t nf)
+{
+    L->faults |= nf;
+}
+
+void tau_loop_tick(tau_loop_t *L)
+{
+    uint32_t t_us = tau_hal_time_us();
+    uint32_t st = 0;  /* loop status bits */
+    uint32_t cst = 0; /* controller status bits */
+    uint32_t nf = 0;  /* faults raised at this tick */
+    uint32_t faults_before = L->faults;
+    L->seq++;
+
+    /* ---- 1. requests, at the period boundary */
+    if (!L->editing && L->cfg_request != L->cfg_applied) {
+        uint32_t req = L->cfg_request;
+        uint8_t old = L->slot_active;
+        L->slot_active = L->slot_shadow;
+        L->slot_shadow = old;
+        L->cfg_applied = req;
+        const tau_loop_cfg_t *nc = &L->cfg[L->slot_active];
+        vel_cfg_of(nc, L->vcfg[L->slot_active]);
+        for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+            if (tau_vel_set_cfg(&L->vest[i], &L->vcfg[L->slot_active][i]) != TAU_OK) {
+                nf |= TAU_LOOP_FAULT_CONFIG;
+            }
+        }
+        if (ctrl_bind(L, nc, &L->cfg[old]) != TAU_OK) {
+            nf |= TAU_LOOP_FAULT_CONFIG;
+        }
+        st |= TAU_LOOP_STATUS_SWAPPED;
+    } else if (L->cfg_request != L->cfg_applied) {
+        st |= TAU_LOOP_STATUS_SWAP_PENDING;
+    }
+    const tau_loop_cfg_t *cfg = &L->cfg[L->slot_active];
+
+    if (!L->sp_lock && L->sp_request != L->sp_applied) {
+        L->sp_applied = L->sp_request;
+        L->sp_active ^= 1u;
+        L->sp_held = false;
+    }
+    const tau_loop_setpoint_t *sp = &L->sp[L->sp_active];
+
+    if (L->clear_req != L->clear_seen) {
+        L->clear_seen = L->clear_req;
+        L->faults = 0;
+        faults_before = 0;
+        for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+            tau_vel_reset(&L->vest[i]);
+        }
+        tau_hal_fault_set(false);
+    }
+    if (L->estop_req != L->estop_seen) {
+        L->estop_seen = L->estop_req;
+        nf |= TAU_LOOP_FAULT_ESTOP;
+    }
+    if (L->sp_bad != L->sp_bad_seen) {
+        L->sp_bad_seen = L->sp_bad;
+        nf |= TAU_LOOP_FAULT_SETPOINT;
+    }
+    if (L->enable_seq != L->enable_seen) {
+        L->enable_seen = L->enable_seq;
+        bool want = L->enable_req != 0;
+        if (want && !L->enabled && L->faults == 0 && nf == 0) {
+            ctrl_reset(L, cfg->kind);
+            L->enabled = true;
+            L->wdg_feed_seen = L->wdg_feed;
+            L->wdg_count = 0;
+            tau_hal_actuator_enable(true);
+        } else if (!want && L->enabled) {
+            L->enabled = false;
+            tau_hal_actuator_write(0);
+            tau_hal_actuator_enable(false);
+        }
+    }
+
+    /* ---- 2. sensors */
+    tau_loop_telemetry_t *t = &L->telem[L->telem_valid ? (L->telem_latest ^ 1u) : 0u];
+    zero_bytes(t, sizeof *t);
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        int32_t cnt;
+        if (tau_hal_encoder_read((uint8_t)i, &cnt) != TAU_OK) {
+            nf |= TAU_LOOP_FAULT_SENSOR;
+            continue;
+        }
+        L->count[i] = cnt;
+        /* |count - offset| < 2^32 and |m| <= 2^31: the product fits in int64 */
+        int64_t d = (int64_t)cnt - cfg->enc_offset[i];
+        int64_t p = tau_i64_shr_round(d * (int64_t)cfg->enc_scale[i].m,
+                                      (unsigned)(uint8_t)cfg->enc_scale[i].s);
+        if (p > cfg->pos_limit[i] || p < -(int64_t)cfg->pos_limit[i]) {
+            nf |= TAU_LOOP_FAULT_POS_RANGE;
+        }
+        L->pos[i] = tau_sat_q31(p);
+        tau_q31_t v = tau_vel_step(&L->vest[i], cnt);
+        uint32_t vs = L->vest[i].status;
+        if ((vs & TAU_STATUS_SAT_ACC) != 0 || tau_q31_abs(v) > cfg->vel_limit[i]) {
+            nf |= TAU_LOOP_FAULT_VEL_RANGE;
+        }
+        if ((vs & TAU_VEL_STATUS_PRIMING) != 0) {
+            st |= TAU_LOOP_STATUS_VEL_PRIMING;
+        }
+        L->vel[i] = v;
+    }
+    for (unsigned i = 0; i < cfg->n_analog; i++) {
+        tau_q31_t a = 0;
+        if (tau_hal_analog_read((uint8_t)i, &a) != TAU_OK) {
+            nf |= TAU_LOOP_FAULT_SENSOR;
+        } else if (a == INT32_MIN || tau_q31_abs(a) > cfg->analog_limit[i]) {
+            nf |= TAU_LOOP_FAULT_ANALOG_RANGE;
+        }
+        t->analog[i] = a;
+    }
+
+    /* ---- 3. watchdog: counts ticks since the last feed while enabled */
+    if (L->wdg_feed != L->wdg_feed_seen) {
+        L->wdg_feed_seen = L->wdg_feed;
+        L->wdg_count = 0;
+    } else if (L->enabled && L->wdg_count < UINT32_MAX) {
+        L->wdg_count++;
+    }
+    if (L->enabled && cfg->watchdog_ticks != 0) {
+        st |= TAU_LOOP_STATUS_WDG_ARMED;
+        if (L->wdg_count >= cfg->watchdog_ticks) {
+            nf |= TAU_LOOP_FAULT_WATCHDOG;
+        }
+    }
+
+    /* ---- 4. faults latch and disable */
+    latch(L, nf);
+    if (L->faults != 0 && L->enabled) {
+        L->enabled = false;
+        tau_hal_actuator_enable(false);
+    }
+    if (L->faults != 0 && faults_before == 0) {
+        tau_hal_fault_set(true);
+    }
+
+    /* ---- 5. controller, feed-forward, clamp, actuator */
+    tau_q31_t u_raw = 0, u = 0;
+    if (L->enabled) {
+        bool ff_done;
+        tau_q31_t uc = run_ctrl(L, cfg, sp, t, &cst, &ff_done);
+        u_raw = ff_done ? uc : tau_sat_q31_flag((int64_t)uc + sp->u_ff, &cst);
+        u = tau_clamp_flag(u_raw, cfg->u_min, cfg->u_max, &cst, TAU_STATUS_SAT_OUT);
+        st |= TAU_LOOP_STATUS_ENABLED;
+    }
+    tau_hal_actuator_write(u);
+
+    /* ---- 6. telemetry */
+    if (L->faults != 0) {
+        st |= TAU_LOOP_STATUS_FAULT;
+    }
+    if (L->sp_held) {
+        st |= TAU_LOOP_STATUS_SP_HELD;
+    }
+    t->seq = L->seq;
+    t->t_us = t_us;
+    t->sp = *sp;
+    for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
+        t->count[i] = L->count[i];
+        t->pos[i] = L->pos[i];
+        t->vel[i] = L->vel[i];
+    }
+    t->u_raw = u_raw;
+    t->u = u;
+    t->status = (cst & CTRL_STATUS_MASK) | st;
+    t->faults = L->faults;
+    t->faults_new = nf;
+    t->kind = (uint8_t)cfg->kind;
+    uint8_t idx = (uint8_t)(t - L->telem);
+    BARRIER();
+    L->telem_seq[idx] = L->seq;
+    BARRIER();
+    L->telem_latest = idx;
+    L->telem_valid = 1;
+}
+
+/* ------------------------------------------------------------------ thread side */
+
+tau_loop_cfg_t *tau_loop_cfg_begin(tau_loop_t *loop)
+{
+    if (loop == NULL || loop->editing) {
+        return NULL;
+    }
+    loop->editing = 1;
+    BARRIER();
+    uint8_t src = (loop->cfg_request != loop->cfg_applied) ? loop->slot_shadow : loop->slot_active;
+    tau_loop_cfg_t *ed = &loop->cfg[loop->slot_edit];
+    *ed = loop->cfg[src];
+    return ed;
+}
+
+tau_err_t tau_loop_cfg_commit(tau_loop_t *loop)
+{
+    if (loop == NULL) {
+        return TAU_ERR_NULL;
+    }
+    if (!loop->editing) {
+        return TAU_ERR_STATE;
+    }
+    tau_err_t e = check_cfg(&loop->storage, &loop->cfg[loop->slot_edit]);
+    if (e == TAU_OK) {
+        uint8_t s = loop->slot_shadow;
+        loop->slot_shadow = loop->slot_edit;
+        loop->slot_edit = s;
+        BARRIER();
+        loop->cfg_request++;
+    }
+    BARRIER();
+    loop->editing = 0;
+    return e;
+}
+
+void tau_loop_cfg_abort(tau_loop_t *loop)
+{
+    if (loop != NULL) {
+        BARRIER();
+        loop->editing = 0;
+    }
+}
+
+bool tau_loop_cfg_pending(const tau_loop_t *loop)
+{
+    return loop != NULL && loop->cfg_request != loop->cfg_applied;
+}
+
+const tau_loop_cfg_t *tau_loop_cfg_active(const tau_loop_t *loop)
+{
+    return &loop->cfg[loop->slot_active];
+}
+
+static bool component_ok(tau_q31_t v, tau_q31_t lim)
+{
+    return v != INT32_MIN && tau_q31_abs(v) <= lim;
+}
+
+tau_err_t tau_loop_set_setpoint(tau_loop_t *loop, const tau_loop_setpoint_t *sp)
+{
+    if (loop == NULL || sp == NULL) {
+        return TAU_ERR_NULL;
+    }
+    const tau_loop_cfg_t *cfg = &loop->cfg[loop->slot_active];
+    bool ok = component_ok(sp->u_ff, cfg->u_ff_limit);
+    for (unsigned i = 0; i < TAU_LOOP_REF_N; i++) {
+        ok = ok && component_ok(sp->r[i], cfg->ref_limit[i]);
+    }
+    if (!ok) {
+        loop->sp_bad++;
+        return TAU_ERR_RANGE;
+    }
+    loop->sp_lock = 1;
+    BARRIER();
+    loop->sp[loop->sp_active ^ 1u] = *sp;
+    BARRIER();
+    loop->sp_request++;
+    BARRIER();
+    loop->sp_lock = 0;
+    return TAU_OK;
+}
+
+void tau_loop_enable(tau_loop_t *loop, bool on)
+{
+    loop->enable_req = on ? 1u : 0u;
+    BARRIER();
+    loop->enable_seq++;
+}
+
+void tau_loop_watchdog_feed(tau_loop_t *loop)
+{
+    loop->wdg_feed++;
+}
+
+void tau_loop_estop(tau_loop_t *loop)
+{
+    loop->estop_req++;
+}
+
+void tau_loop_clear_faults(tau_loop_t *loop)
+{
+    loop->clear_req++;
+}
+
+uint32_t tau_loop_faults(const tau_loop_t *loop)
+{
+    return loop->faults;
+}
+
+bool tau_loop_enabled(const tau_loop_t *loop)
+{
+    return loop->enabled;
+}
+
+tau_err_t tau_loop_telemetry_read(const tau_loop_t *loop, tau_loop_telemetry_t *out)
+{
+    if (loop == NULL || out == NULL) {
+        return TAU_ERR_NULL;
+    }
+    for (int attempt = 0; attempt < 2; attempt++) {
+        if (!loop->telem_valid) {
+            return TAU_ERR_STATE;
+        }
+        uint8_t i = loop->telem_latest;
+        uint32_t s1 = loop->telem_seq[i];
+        BARRIER();
+        *out = loop->telem[i];
+        BARRIER();
+        uint32_t s2 = loop->telem_seq[i];
+        if (s1 == s2 && out->seq == s1) {
+            return TAU_OK;
+        }
+    }
+    return TAU_ERR_STATE;
+}

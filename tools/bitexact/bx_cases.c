@@ -174,7 +174,8 @@ const bx_case_t *const bx_case_list[] = {
 #if defined(BX_HAVE_tau_fblin) && defined(BX_HAVE_tau_pr)
     &bx_case_fblin_pr,
 #endif
-#if defined(BX_HAVE_tau_loop)
+#if defined(BX_HAVE_tau_loop) && defined(BX_HAVE_tau_pd) && defined(BX_HAVE_tau_pr) && \
+    defined(BX_HAVE_tau_pid_tdf) && defined(BX_HAVE_tau_receptance) && defined(BX_HAVE_tau_vel)
     &bx_case_loop,
 #endif
     &bx_case_ref_pid,

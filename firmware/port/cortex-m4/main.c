@@ -1,0 +1,91 @@
+/* main.c — the STM32G474 application: the control loop on the TIM6 interrupt, the CAN command
+ * handler in the background.
+ *
+ *   reset -> tau_hal_init (clocks, pins, peripherals) -> tau_loop_init (disabled, safe defaults)
+ *         -> tau_can_init (node BOARD_CAN_NODE) -> TIM6 every BOARD_LOOP_PERIOD_US:
+ *   [isr]     TIM6_DAC_IRQHandler -> board_control_tick -> tau_loop_tick
+ *   [thread]  tau_can_poll (commands, parameters, heartbeat, telemetry), then sleep until the
+ *             next interrupt.
+ * The loop starts disabled with kind NONE; the host configures and enables it over CAN. If the
+ * hardware does not come up, the fault line stays asserted and nothing runs.
+ */
+#include <stdint.h>
+
+#include "board.h"
+#include "m4_core.h"
+#include "tau/tau_hal.h"
+
+#if TAU_M4_HAVE_LOOP
+#include "tau/tau_can.h"
+#include "tau/tau_loop.h"
+
+static tau_loop_t loop;
+static tau_loop_cfg_t loop_cfg;
+static int32_t delay_buf[TAU_LOOP_N_DELAY][BOARD_DELAY_CAPACITY];
+static tau_can_t can;
+static tau_can_cfg_t can_cfg;
+
+void board_control_tick(void)
+{
+    tau_loop_tick(&loop);
+}
+
+static void halt(void)
+{
+    tau_hal_fault_set(true);
+    m4_disable_irq();
+    for (;;) {
+        m4_wfi();
+    }
+}
+
+int main(void)
+{
+    if (tau_hal_init() != TAU_OK) {
+        halt();
+    }
+    tau_loop_cfg_default(&loop_cfg, BOARD_LOOP_PERIOD_US);
+    tau_loop_storage_t storage;
+    for (uint32_t i = 0; i < TAU_LOOP_N_DELAY; i++) {
+        storage.buf[i] = delay_buf[i];
+        storage.capacity[i] = BOARD_DELAY_CAPACITY;
+    }
+    if (tau_loop_init(&loop, &loop_cfg, &storage) != TAU_OK) {
+        halt();
+    }
+    tau_can_cfg_default(&can_cfg, BOARD_CAN_NODE, BOARD_LOOP_PERIOD_US);
+    if (tau_can_init(&can, &can_cfg, &loop) != TAU_OK) {
+        halt();
+    }
+    tau_hal_fault_set(false);
+    if (tau_hal_timer_start(BOARD_LOOP_PERIOD_US) != TAU_OK) {
+        halt();
+    }
+    for (;;) {
+        tau_can_poll(&can);
+        tau_hal_led_set((tau_loop_faults(&loop) != 0u) ? 2u : 1u);
+        m4_wfi(); /* woken by the next tick or CAN frame */
+    }
+}
+
+#else
+/* Bring-up image while firmware/src/tau_loop.c does not exist yet (mk/cortex-m4.mk defines
+ * TAU_M4_HAVE_LOOP when it does): clocks, peripherals and the period timer, no controller. */
+static volatile uint32_t ticks;
+
+void board_control_tick(void)
+{
+    ticks++;
+}
+
+int main(void)
+{
+    if (tau_hal_init() != TAU_OK || tau_hal_timer_start(BOARD_LOOP_PERIOD_US) != TAU_OK) {
+        tau_hal_fault_set(true);
+    }
+    for (;;) {
+        tau_hal_led_set((ticks >> 9) & 1u);
+        m4_wfi();
+    }
+}
+#endif

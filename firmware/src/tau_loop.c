@@ -479,6 +479,7 @@ void tau_loop_tick(tau_loop_t *L)
     uint32_t cst = 0; /* controller status bits */
     uint32_t nf = 0;  /* faults raised at this tick */
     uint32_t faults_before = L->faults;
+    bool wdg_fed = false;
     L->seq++;
 
     /* ---- 1. requests, at the period boundary */
@@ -534,8 +535,7 @@ void tau_loop_tick(tau_loop_t *L)
         if (want && !L->enabled && L->faults == 0 && nf == 0) {
             ctrl_reset(L, cfg->kind);
             L->enabled = true;
-            L->wdg_feed_seen = L->wdg_feed;
-            L->wdg_count = 0;
+            wdg_fed = true; /* enabling counts as a feed */
             tau_hal_actuator_enable(true);
         } else if (!want && L->enabled) {
             L->enabled = false;
@@ -582,9 +582,13 @@ void tau_loop_tick(tau_loop_t *L)
         t->analog[i] = a;
     }
 
-    /* ---- 3. watchdog: counts ticks since the last feed while enabled */
+    /* ---- 3. watchdog: counts the ticks after the last feed (or enable) while enabled; it fires
+     * at the watchdog_ticks-th one, i.e. between timeout and timeout + one period after a feed */
     if (L->wdg_feed != L->wdg_feed_seen) {
         L->wdg_feed_seen = L->wdg_feed;
+        wdg_fed = true;
+    }
+    if (wdg_fed) {
         L->wdg_count = 0;
     } else if (L->enabled && L->wdg_count < UINT32_MAX) {
         L->wdg_count++;

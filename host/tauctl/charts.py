@@ -799,9 +799,12 @@ def pd_chart(
     kd_range: tuple[float, float] = (-1.0, 3.0),
     n: int = 161,
     progress: bool = False,
-    with_kp_max: bool = True,
+    kp_max: KpMax | None | bool = True,
 ) -> Chart:
-    """D-subdivision chart of Eq. (12) in the dimensionless (kp, kd) plane (cf. Figs. 3-4)."""
+    """D-subdivision chart of Eq. (12) in the dimensionless (kp, kd) plane (cf. Figs. 3-4).
+
+    ``kp_max``: True computes and marks :func:`pd_kp_max`; a :class:`KpMax` is marked as given;
+    False/None marks nothing."""
     alpha = _check_pos(alpha, "alpha")
     mu = _check_pos(mu, "mu")
     xs = np.linspace(kp_range[0], kp_range[1], n)
@@ -810,11 +813,8 @@ def pd_chart(
         math.sqrt(max(abs(kp_range[0]), abs(kp_range[1]))) * 3 + abs(kd_range[1]) * 3 + 4 * math.pi
     )
     curves = pd_d_curves(alpha, mu, omega_max=wmax, kd_range=kd_range)
-    marks = {}
-    if with_kp_max:
-        km = pd_kp_max(alpha, mu)
-        if km is not None:
-            marks["kp_max"] = (km.kp, km.kd)
+    km = pd_kp_max(alpha, mu) if kp_max is True else (kp_max or None)
+    marks = {"kp_max": (km.kp, km.kd)} if km is not None else {}
     return _grid_chart(
         f"pd_alpha{alpha:g}_mu{mu:g}",
         "kp",

@@ -1,0 +1,583 @@
+"""Exact spectrum of the sampled-data closed loop (the firmware at the scenario's loop rate).
+
+The loop is linear in its linear regime, so one control period maps the whole loop state
+X_k -> X_{k+1} = Phi X_k exactly, with X_k holding
+
+- the plant state x(t_k) (the linearised plant of :func:`tauctl.models.linear_plant`);
+- the sampled measurements still travelling through the sensing transport delay;
+- the commands still waiting for the actuator (computation delay and actuation transport delay);
+- every controller register: the delay lines (integer numbers of samples), the previous position
+  of the velocity estimator and its filter state, the PID integrator and derivative filter.
+
+Timeline of period k (the simulator's, sim/sim_runner.h): the controller samples the coordinates
+q(t_k - tau_s) (rates from position differences, as tau_vel does, or sampled directly with
+``sensor.velocity = "exact"``), computes u_k, and u_k is applied as a zero-order hold from
+t_k + d Ts + tau_a (d = 1 with the one-period computation delay) until the next command. Sensing
+and actuation delays need not be multiples of Ts: the period is split at the switching and
+sampling instants and each piece is integrated exactly (matrix exponential of [[A, B], [0, 0]]).
+
+The controller is the firmware's sampled law (firmware/include/tau/tau_*.h):
+
+- pd          p[k] = -kp q_c[k] - kd v_c[k];  u[k] = p[k - N]
+- pr          u[k] = -kp x1[k] + kr x1[k - N] - a1 x3[k] - a2 x4[k] on the measured state
+- fblin_pr    the same law on z = T x (Eqs. 35-39), V = (u - Lf4) / b (Eq. 40, linearised)
+- fblin_fs    u = -beta . z, V = (u - Lf4) / b
+- pid_tdf     u*[k] = -(kp + K0) a[k] - (kd/Ts) df[k] + K0 a[k - N] + I[k],
+              I[k+1] = I[k] - ki Ts a[k], d[k] = y[k] - y[k-1],
+              df[k] = df[k-1] + beta (d[k] - df[k-1])
+- receptance  u[k] = (f . v)[k - Nf] + (g . q)[k - Ng]
+
+Integer delays default to N = ceil(tau * rate) (DESIGN.md: a ring buffer of ceil(tau f_s)
+samples); gains default to the scenario's physical gains. The quantizer passes the values the
+firmware really uses through ``gains`` (same names and units as the scenario's [controller]
+fields, plus ``velocity_beta`` and ``d_beta``) and ``delays`` (integer samples, keyed by the delay
+field: ``tau``, ``T``, ``tau_f``, ``tau_g``).
+
+Eigenvalues z of Phi map to s = ln(z) / Ts (principal branch). They are computed block by block
+on the strongly connected components of Phi's dependency graph, so that a pure feed-forward
+shift register contributes exact zeros (reported as ``deadbeat``) instead of a numerically
+perturbed ring of radius eps^(1/N). Eigenvalues that are indistinguishable at working precision
+(distance below their condition-number error bound) are reported as one root with multiplicity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .errors import ModelError, ScenarioError
+from .models import LinearPlant, fblin_coordinates, linear_plant
+from .scenario import Scenario
+from .spectrum import Root
+
+__all__ = ["SampledLoop", "SampledSpectrum", "sampled_loop", "sampled_spectrum", "integer_delay"]
+
+_EPS = np.finfo(float).eps
+
+
+def integer_delay(tau: float, rate: float) -> int:
+    """ceil(tau * rate) samples, with exact multiples kept (relative tolerance 1e-9)."""
+    x = tau * rate
+    return int(math.ceil(x - 1e-9 * max(1.0, x)))
+
+
+@dataclass(frozen=True, eq=False)
+class SampledLoop:
+    """X_{k+1} = Phi X_k: the sampled closed loop over one period.
+
+    Attributes
+    ----------
+    Phi : ndarray (m, m)
+    Ts : float
+        Loop period [s].
+    labels : tuple of str
+        Name of each entry of X (plant states first).
+    n_plant : int
+        The plant state is X[:n_plant].
+    delays : dict
+        Integer delays used [samples].
+    gains : dict
+        Gain values used (physical units).
+    """
+
+    Phi: np.ndarray
+    Ts: float
+    labels: tuple[str, ...]
+    n_plant: int
+    delays: dict = field(default_factory=dict)
+    gains: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SampledSpectrum:
+    """Roots s = ln(z)/Ts of the sampled loop, sorted by descending real part.
+
+    Attributes
+    ----------
+    roots : tuple of Root
+        ``residual`` is the backward error ||(Phi - z I) v|| / (||Phi|| ||v||) of the computed
+        eigenpair (on the balanced diagonal block of Phi that holds it).
+    z : tuple of complex
+        The same roots as eigenvalues of Phi.
+    deadbeat : int
+        Eigenvalues 0 (feed-forward shift registers, redundant registers; s = -inf), counted
+        exactly from the block structure or as |z| <= 1e-10 (Re s < -23/Ts).
+    size : int
+        Dimension of Phi (the eigenproblem is finite and complete).
+    Ts : float
+    """
+
+    roots: tuple[Root, ...]
+    z: tuple[complex, ...]
+    deadbeat: int
+    size: int
+    Ts: float
+
+    @property
+    def abscissa(self) -> float:
+        return self.roots[0].re if self.roots else float("-inf")
+
+    @property
+    def stable(self) -> bool:
+        """All |z| < 1."""
+        return all(abs(z) < 1.0 for z in self.z)
+
+    def as_dict(self) -> dict:
+        return {
+            "roots": [
+                dict(r.as_dict(), z_abs=abs(z), z_arg=float(np.angle(z)))
+                for r, z in zip(self.roots, self.z, strict=True)
+            ],
+            "certificate": {
+                "method": "eigenvalues of the one-period map",
+                "size": self.size,
+                "deadbeat": self.deadbeat,
+                "complete": True,
+                "Ts": self.Ts,
+            },
+        }
+
+
+# ----------------------------------------------------------------------------- ZOH pieces
+def _zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    n, m = a.shape[0], b.shape[1]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = a
+    big[:n, n:] = b
+    e = scipy.linalg.expm(big * h)
+    return e[:n, :n], e[:n, n:]
+
+
+class _State:
+    """Named blocks of the loop state and a linear step written as plain numpy code."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[str, tuple[int, int]] = {}
+        self.labels: list[str] = []
+        self.size = 0
+
+    def block(self, name: str, n: int, labels: list[str] | None = None) -> None:
+        self.blocks[name] = (self.size, n)
+        self.labels.extend(labels or [f"{name}[{i}]" for i in range(n)])
+        self.size += n
+
+    def get(self, x: np.ndarray, name: str) -> np.ndarray:
+        o, n = self.blocks[name]
+        return x[o : o + n]
+
+    def put(self, x: np.ndarray, name: str, v: np.ndarray) -> None:
+        o, n = self.blocks[name]
+        x[o : o + n] = v
+
+
+def sampled_loop(
+    sc: Scenario,
+    gains: Mapping[str, object] | None = None,
+    delays: Mapping[str, int] | None = None,
+) -> SampledLoop:
+    """Build Phi for the scenario's sampled closed loop (see the module docstring)."""
+    if sc.kind == "dde":
+        raise ScenarioError(
+            "system",
+            "a closed-loop scenario for the sampled model (a bare DDE "
+            "has no plant, controller or loop rate)",
+        )
+    plant = linear_plant(sc)
+    ts_ = sc.loop.period
+    rate = sc.loop.rate
+    ctrl = sc.controller
+    kind = ctrl.kind
+    g = dict(ctrl.params)
+    gains = dict(gains or {})
+    for key, val in gains.items():
+        if key in ("velocity_beta", "d_beta"):
+            continue
+        if key not in g:
+            raise ScenarioError(
+                f"gains.{key}", f"a gain of the {kind} controller ({', '.join(sorted(g))})"
+            )
+        g[key] = val
+    vbeta = float(gains.get("velocity_beta", sc.sensor.velocity_beta))
+    dly_fields = {
+        "pd": ("tau",),
+        "pr": ("tau",),
+        "fblin_pr": ("tau",),
+        "pid_tdf": ("T",),
+        "receptance": ("tau_f", "tau_g"),
+    }.get(kind, ())
+    nd: dict[str, int] = {}
+    for key in dly_fields:
+        nd[key] = integer_delay(g[key], rate)
+    for key, val in (delays or {}).items():
+        if key not in dly_fields:
+            raise ScenarioError(
+                f"delays.{key}",
+                f"a delay of the {kind} controller ({', '.join(dly_fields) or 'none'})",
+            )
+        if isinstance(val, bool) or int(val) != val or val < 0:
+            raise ScenarioError(f"delays.{key}", "an integer number of samples >= 0", val)
+        nd[key] = int(val)
+
+    n, nq = plant.n, plant.nq
+    # ---- timing: actuation offset D = (l + theta) Ts, sensing tau_s = (m + phi) Ts
+    dtot = (ts_ if sc.loop.computation_delay else 0.0) + sc.actuator.delay
+    la, tha = _split(dtot / ts_)
+    ms, phs = _split(sc.sensor.delay / ts_)
+
+    st = _State()
+    st.block("x", n, list(plant.state_labels))
+    # Sampled (q, q') travelling through the sensing delay. With phi = 0 the sample of t_k is
+    # C x_k (no state) and the block holds the m older ones; with phi > 0 it holds w_k .. w_{k-m},
+    # w_k = C x(t_k - phi Ts) having been taken inside the previous period.
+    nw = ms if phs == 0 else ms + 1
+    if nw:
+        st.block("w", 2 * nq * nw, None)
+    nu = la + (1 if tha > 0 else 0)  # u_{k-1} .. u_{k-l-1} (the last only when theta > 0)
+    if nu:
+        st.block("u", nu, [f"u[k-{i + 1}]" for i in range(nu)])
+    diff = sc.sensor.velocity == "difference"
+    if diff:
+        st.block("qprev", nq, [f"q{i}[k-1]" for i in range(nq)])
+        st.block("vfilt", nq, [f"v{i}[k-1]" for i in range(nq)])
+    law = _law(kind, g, nd, plant, ts_, gains, st)
+
+    # ---- plant propagation pieces over one period: input switches at tha*Ts, the next sample
+    # is taken at (1 - phs)*Ts into the period.
+    cuts = sorted({0.0, tha, (1.0 - phs) if phs > 0 else 1.0, 1.0})
+    pieces = [(a, b) for a, b in zip(cuts, cuts[1:], strict=False) if b > a]
+    prop = [(a, b) + _zoh(plant.A, plant.B, (b - a) * ts_) for a, b in pieces]
+    ycap = np.vstack([plant.Cq, plant.Cv])
+    wlen = 2 * nq
+
+    def step(xv: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(xv)
+        x = st.get(xv, "x")
+        w = st.get(xv, "w").reshape(nw, wlen) if nw else np.zeros((0, wlen))
+        ub = st.get(xv, "u") if nu else np.zeros(0)
+        if phs == 0:
+            now = ycap @ x
+            meas = now if ms == 0 else w[ms - 1]  # sample taken at t_k - tau_s
+        else:
+            meas = w[ms]
+        q = meas[:nq]
+        if diff:
+            qprev = st.get(xv, "qprev")
+            vprev = st.get(xv, "vfilt")
+            v = vprev + vbeta * ((q - qprev) / ts_ - vprev)
+            st.put(out, "qprev", q)
+            st.put(out, "vfilt", v)
+        else:
+            v = meas[nq:]
+        u = law(xv, out, q, v)
+        # inputs during [t_k, t_{k+1}): u_{k-l-1} before theta Ts, u_{k-l} after
+        hist = np.concatenate([[u], ub])  # u_k, u_{k-1}, ...
+        u_after = hist[la]
+        u_before = hist[la + 1] if tha > 0 else u_after
+        xc = x.copy()
+        wnext = None
+        for a, b, phi, gam in prop:
+            uin = u_before if a < tha else u_after
+            xc = phi @ xc + gam[:, 0] * uin
+            if phs > 0 and abs(b - (1.0 - phs)) < 1e-15:
+                wnext = ycap @ xc
+        st.put(out, "x", xc)
+        if nw:
+            head = now if phs == 0 else wnext
+            st.put(out, "w", np.vstack([head[None, :], w[:-1]]).reshape(-1))
+        if nu:
+            st.put(out, "u", hist[:nu])
+        return out
+
+    m = st.size
+    phi_mat = np.zeros((m, m))
+    eye = np.eye(m)
+    for j in range(m):
+        phi_mat[:, j] = step(eye[:, j])
+    used_gains = {k: v for k, v in g.items() if k not in ("channel", "saturation", "anti_windup")}
+    used_gains["velocity_beta"] = vbeta
+    return SampledLoop(phi_mat, ts_, tuple(st.labels), n, nd, used_gains)
+
+
+def _split(x: float) -> tuple[int, float]:
+    """x = l + theta with integer l >= 0 and theta in [0, 1) (theta < 1e-9 counts as 0)."""
+    lo = math.floor(x + 1e-9)
+    th = x - lo
+    if th < 1e-9:
+        th = 0.0
+    return int(lo), float(th)
+
+
+def _line(st: _State, name: str, length: int) -> None:
+    if length > 0:
+        st.block(name, length, [f"{name}[k-{i + 1}]" for i in range(length)])
+
+
+def _delayed(st: _State, xv, out, name: str, length: int, value: float) -> float:
+    """Push value into the delay line `name`, return the value `length` samples old."""
+    if length == 0:
+        return value
+    line = st.get(xv, name)
+    st.put(out, name, np.concatenate([[value], line[:-1]]))
+    return float(line[-1])
+
+
+def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Mapping, st: _State):
+    """Register the controller's blocks and return u = law(xv, out, q, v)."""
+    pq, pv = plant.Cq.T, plant.Cv.T  # measured state estimate x^ = Pq q + Pv v
+
+    if kind == "pd":
+        nn = nd["tau"]
+        _line(st, "p", nn)
+        c = g["channel"]
+
+        def pd(xv, out, q, v):
+            p = -g["kp"] * q[c] - g["kd"] * v[c]
+            return _delayed(st, xv, out, "p", nn, p)
+
+        return pd
+    if kind in ("pr", "fblin_pr", "fblin_fs"):
+        if kind != "pr":
+            t, lvec, bf = fblin_coordinates(plant)
+        nn = nd.get("tau", 0)
+        _line(st, "z1", nn if kind != "fblin_fs" else 0)
+
+        def pr(xv, out, q, v):
+            xh = pq @ q + pv @ v
+            if kind == "pr":
+                z = xh
+            else:
+                z = t @ xh
+            if kind == "fblin_fs":
+                law = -float(np.dot(np.asarray(g["beta"], float), z))
+            else:
+                old = _delayed(st, xv, out, "z1", nn, float(z[0]))
+                law = -g["kp"] * z[0] + g["kr"] * old - g["alpha1"] * z[2] - g["alpha2"] * z[3]
+            if kind == "pr":
+                return law
+            return (law - float(lvec @ xh)) / bf
+
+        if kind == "pr" and plant.n < 4:
+            raise ModelError("controller.kind: pr needs a plant with at least 4 states")
+        return pr
+    if kind == "pid_tdf":
+        nn = nd["T"]
+        _line(st, "alpha", nn)
+        st.block("yprev", 1, ["y[k-1]"])
+        st.block("df", 1, ["df[k-1]"])
+        st.block("I", 1, ["I[k]"])
+        c = g["channel"]
+        if "d_beta" in gains:
+            dbeta = float(gains["d_beta"])
+        elif g["d_filter_hz"] > 0:
+            dbeta = 1.0 - math.exp(-2.0 * math.pi * g["d_filter_hz"] * ts_)
+        else:
+            dbeta = 1.0
+        kd_s, ki_s = g["kd"] / ts_, g["ki"] * ts_
+
+        def pid(xv, out, q, v):
+            y = q[c]
+            a = y  # alpha = y - r, r = 0 in the linear analysis
+            d = y - st.get(xv, "yprev")[0]
+            df = st.get(xv, "df")[0] + dbeta * (d - st.get(xv, "df")[0])
+            integ = st.get(xv, "I")[0]
+            old = _delayed(st, xv, out, "alpha", nn, a)
+            u = -(g["kp"] + g["K0"]) * a - kd_s * df + g["K0"] * old + integ
+            st.put(out, "yprev", np.array([y]))
+            st.put(out, "df", np.array([df]))
+            st.put(out, "I", np.array([integ - ki_s * a]))
+            return u
+
+        return pid
+    if kind == "receptance":
+        nf, ng = nd["tau_f"], nd["tau_g"]
+        f = np.asarray(g["f"], float)
+        gg = np.asarray(g["g"], float)
+        _line(st, "fv", nf if np.any(f) else 0)
+        _line(st, "gq", ng if np.any(gg) else 0)
+
+        def rec(xv, out, q, v):
+            a = _delayed(st, xv, out, "fv", nf if np.any(f) else 0, float(f @ v))
+            b = _delayed(st, xv, out, "gq", ng if np.any(gg) else 0, float(gg @ q))
+            return a + b
+
+        return rec
+    if kind == "none":
+        return lambda xv, out, q, v: 0.0
+    raise ScenarioError("controller.kind", "a known controller", kind)  # pragma: no cover
+
+
+# ----------------------------------------------------------------------------- eigenvalues
+def _scc_blocks(a: np.ndarray) -> list[list[int]]:
+    """Strongly connected components of the graph i -> j for a[j, i] != 0 (Tarjan, iterative)."""
+    n = a.shape[0]
+    adj = [np.flatnonzero(a[:, i]).tolist() for i in range(n)]
+    index = [-1] * n
+    low = [0] * n
+    on = [False] * n
+    stack: list[int] = []
+    comps: list[list[int]] = []
+    counter = 0
+    for root in range(n):
+        if index[root] != -1:
+            continue
+        work = [(root, 0)]
+        while work:
+            v, i = work.pop()
+            if i == 0:
+                index[v] = low[v] = counter
+                counter += 1
+                stack.append(v)
+                on[v] = True
+            recurse = False
+            for k in range(i, len(adj[v])):
+                w = adj[v][k]
+                if index[w] == -1:
+                    work.append((v, k + 1))
+                    work.append((w, 0))
+                    recurse = True
+                    break
+                if on[w]:
+                    low[v] = min(low[v], index[w])
+            if recurse:
+                continue
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on[w] = False
+                    comp.append(w)
+                    if w == v:
+                        break
+                comps.append(comp)
+            if work:
+                u = work[-1][0]
+                low[u] = min(low[u], low[v])
+    return comps
+
+
+def _eig_block(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues of a (balanced) block, first-order error bounds kappa_i eps ||A||, and the
+    backward error ||(A - z I) v|| / (||A|| ||v||) of each computed eigenpair."""
+    if a.shape[0] == 1:
+        z = a.reshape(1).astype(complex)
+        return z, np.array([_EPS * abs(a[0, 0])]), np.zeros(1)
+    ab, (scale, perm) = scipy.linalg.matrix_balance(a, permute=True, separate=True)
+    w, vl, vr = scipy.linalg.eig(ab, left=True, right=True)
+    nrm = max(np.linalg.norm(ab, 2), 1e-300)
+    ny = np.linalg.norm(vl, axis=0)
+    nx = np.linalg.norm(vr, axis=0)
+    den = np.abs(np.einsum("ij,ij->j", vl.conj(), vr)) / (ny * nx)
+    with np.errstate(divide="ignore"):
+        bounds = np.where(den > 0, _EPS * nrm / den, np.inf)
+    res = np.linalg.norm(ab @ vr - vr * w, axis=0) / (nrm * nx)
+    return w, bounds, res
+
+
+def sampled_spectrum(
+    sc: Scenario,
+    gains: Mapping[str, object] | None = None,
+    delays: Mapping[str, int] | None = None,
+    *,
+    min_re: float | None = None,
+    count: int | None = None,
+) -> SampledSpectrum:
+    """Roots of the sampled loop as s = ln(z)/Ts, rightmost first.
+
+    Parameters
+    ----------
+    sc : Scenario
+    gains, delays : mapping, optional
+        Firmware gain values (physical units) and integer delays; see the module docstring.
+    min_re : float, optional
+        Keep roots with Re s >= min_re [1/s].
+    count : int, optional
+        Keep the rightmost roots until their multiplicities add up to count (pairs not cut).
+    """
+    loop = sampled_loop(sc, gains, delays)
+    a = loop.Phi
+    zs: list[complex] = []
+    bounds: list[float] = []
+    resid: list[float] = []
+    deadbeat = 0
+    for comp in _scc_blocks(a):
+        sub = a[np.ix_(comp, comp)]
+        if len(comp) == 1 and sub[0, 0] == 0.0:
+            deadbeat += 1
+            continue
+        w, b, r = _eig_block(sub)
+        zs.extend(w.tolist())
+        bounds.extend(b.tolist())
+        resid.extend(r.tolist())
+    z = np.array(zs, dtype=complex)
+    bnd = np.array(bounds)
+    res_arr = np.array(resid)
+    roots: list[tuple[Root, complex]] = []
+    for grp in _group(z, bnd):
+        zm = complex(np.mean(z[grp]))
+        if abs(zm.imag) <= 1e-14 * max(abs(zm), 1e-300) * len(grp):
+            zm = complex(zm.real, 0.0)
+        if abs(zm) <= 1e-10:
+            # exact zeros computed as rounding-level values (s < -23 / Ts): deadbeat
+            deadbeat += len(grp)
+            continue
+        s = complex(np.log(zm)) / loop.Ts
+        res = float(np.max(res_arr[grp]))
+        spread = float(np.max(np.abs(z[grp] - zm)))
+        roots.append((Root(s, len(grp), res, res, True, 0.0, spread / (abs(zm) * loop.Ts)), zm))
+    roots.sort(key=lambda rz: (-rz[0].re, -rz[0].im))
+    if min_re is not None:
+        roots = [rz for rz in roots if rz[0].re >= min_re]
+    if count is not None:
+        kept, total = [], 0
+        for rz in roots:
+            if total >= count and not (
+                kept
+                and kept[-1][0].im != 0
+                and abs(rz[0].value - kept[-1][0].value.conjugate()) <= 1e-9 * abs(rz[0].value)
+            ):
+                break
+            kept.append(rz)
+            total += rz[0].multiplicity
+        roots = kept
+    return SampledSpectrum(
+        tuple(r for r, _ in roots), tuple(zz for _, zz in roots), deadbeat, a.shape[0], loop.Ts
+    )
+
+
+def _group(z: np.ndarray, bnd: np.ndarray) -> list[list[int]]:
+    """Eigenvalues closer than 10x their error bounds (plus 1e-12 relative) form one root.
+
+    A defective m-fold eigenvalue is computed as m eigenvalues eps^(1/m) apart whose condition
+    numbers are ~eps^(1/m - 1), so the bounds cover the spread and the group is reported once
+    (the mean of a cluster is well conditioned). Distinct well-conditioned eigenvalues have
+    bounds ~eps ||Phi|| and are never merged."""
+    n = z.size
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n:
+        dist = np.abs(z[:, None] - z[None, :])
+        mag = np.maximum(np.abs(z)[:, None], np.abs(z)[None, :])
+        tol = 10.0 * (bnd[:, None] + bnd[None, :]) + 1e-12 * np.maximum(mag, 1e-300)
+        # Eigenvalues whose error bound is not small against their modulus (the ill-conditioned
+        # ones deep inside the unit disc, |s| huge) are never merged: the bound says nothing.
+        ok = bnd < 1e-2 * np.abs(z)
+        close = (dist <= tol) & ok[:, None] & ok[None, :]
+        ii, jj = np.nonzero(np.triu(close, 1))
+        for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+            ri, rj = find(i), find(j)
+            if ri != rj:
+                parent[rj] = ri
+    out: dict[int, list[int]] = {}
+    for i in range(n):
+        out.setdefault(find(i), []).append(i)
+    return list(out.values())

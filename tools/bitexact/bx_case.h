@@ -37,7 +37,7 @@ extern const bx_case_t *const bx_case_list[];
 
 /* Cases defined in bx_case_<module>.c (declared whatever is compiled in). */
 extern const bx_case_t bx_case_pd, bx_case_pr, bx_case_pid_tdf, bx_case_receptance, bx_case_vel,
-    bx_case_trig, bx_case_fblin, bx_case_fblin_pr, bx_case_loop, bx_case_ref_pid;
+    bx_case_trig, bx_case_fblin, bx_case_fblin_pr, bx_case_loop, bx_case_ref_pid, bx_case_calib;
 
 /* Storage for one case's state: BX_STATE_BYTES, 8-byte aligned. A case checks at compile time
  * that its state fits: typedef char name[(sizeof(T) <= BX_STATE_BYTES) ? 1 : -1]; */

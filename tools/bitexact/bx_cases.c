@@ -179,5 +179,6 @@ const bx_case_t *const bx_case_list[] = {
     &bx_case_loop,
 #endif
     &bx_case_ref_pid,
+    &bx_case_calib,
     NULL,
 };

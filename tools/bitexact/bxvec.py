@@ -426,10 +426,9 @@ def fblin_default(runner: str | None = None, v_max: float = 24.0) -> list[int]:
 def fblin_state_signal(rng, n: int, k: float = 1.0) -> np.ndarray:
     """Joint angles and rates of the arm as Q31 of P = 8 rad, W = 64 rad/s (default scales):
     swings of about ±1.5k rad and ±20k rad/s (k = 1: sin/cos cover all quadrants of phi)."""
-    cols = [signal_q31(rng, n, amp=k * 1.5 / 8, periods=3),
-            signal_q31(rng, n, amp=k * 20 / 64, periods=5),
-            signal_q31(rng, n, amp=k * 0.3 / 8, periods=7),
-            signal_q31(rng, n, amp=k * 10 / 64, periods=9)]
+    amps = [k * 1.5 / 8, k * 20 / 64, k * 0.3 / 8, k * 10 / 64]
+    cols = [signal_q31(rng, n, amp=a, periods=p, noise=0.02 * a)
+            for a, p in zip(amps, (3, 5, 7, 9), strict=True)]
     return np.stack(cols, axis=1)
 
 
@@ -488,12 +487,26 @@ def _fblin_pr(rng, n_in, n_out) -> list[Record]:
     return recs
 
 
+def _calib(rng, n_in, n_out) -> list[Record]:
+    n = 400
+    x = mixed_i32(rng, n)
+    x[:3] = [0, 5, -5]  # each IT-block outcome
+    reps = rng.integers(1, 40, n).astype(np.int32)
+    return [Record("calib", "calib", [], np.stack([x, reps], axis=1), n_out, mark_from=0)]
+
+
+def calib_expected(inputs: np.ndarray) -> np.ndarray:
+    """Instructions per step of the calib case (see bx_case_calib.c): 8 + (2n + 2)."""
+    n = np.maximum(inputs[:, 1].astype(np.int64), 1)
+    return 10 + 2 * n
+
+
 TAU_Q31_MAX = I32_MAX
 RUNNER: str | None = None
 
 GENERATORS = {"fixed": _fixed, "delay": _delay, "ref_pid": _ref_pid, "pd": _pd, "pr": _pr,
               "pid_tdf": _pid_tdf, "receptance": _receptance, "vel": _vel, "trig": _trig,
-              "fblin": _fblin, "fblin_pr": _fblin_pr}
+              "fblin": _fblin, "fblin_pr": _fblin_pr, "calib": _calib}
 
 
 
@@ -508,10 +521,21 @@ def list_cases(runner: str) -> dict[str, tuple[int, int, int]]:
 
 
 def suite(name: str, cases: dict[str, tuple[int, int, int]], seed: int = 20240607) -> list[Record]:
+    """Records of a suite: "test" (every case compiled in, for the bit-exactness test),
+    "calib" (the instruction-counter calibration), "bench" (see bench_fw.py)."""
     rng = np.random.default_rng(seed)
     recs: list[Record] = []
+    if name == "bench":
+        import bench_fw  # noqa: PLC0415 (the bench suite lives with the bench)
+
+        return bench_fw.bench_records(rng, cases)
+    gens = GENERATORS if name == "test" else {"calib": _calib}
     for kind, (n_params, n_in, n_out) in cases.items():
-        gen = GENERATORS.get(kind)
+        if kind not in gens:
+            if name == "test":
+                raise SystemExit(f"bxvec: no generator for case '{kind}'")
+            continue
+        gen = gens.get(kind)
         if gen is None:
             raise SystemExit(f"bxvec: no generator for case '{kind}'")
         for r in gen(rng, n_in, n_out):

@@ -10,6 +10,7 @@ BF_BX_DIR := tools/bitexact
 INSN_PLUGIN := $(BUILD)/tools/libinsn_count.so
 BX_BENCH_NATIVE := $(BUILD)/native/bxbench
 BX_BENCH_SRCS := $(BF_BX_DIR)/bx_bench_native.c $(BF_BX_DIR)/bx_ref_f64.c $(BF_BX_DIR)/bx_cases.c \
+                 $(BF_BX_DIR)/bx_hal.c \
                  $(wildcard $(BF_BX_DIR)/bx_case_*.c)
 BX_BENCH_WORK := $(BUILD)/bench-fw
 

@@ -33,8 +33,9 @@ M4_LDFLAGS := $(M4_ARCH) --specs=nano.specs -nostartfiles -Wl,--gc-sections -L$(
 M4_PORT_SRCS := $(wildcard $(M4_PORT)/*.c)
 # The qemu image: the shared startup, the board folder and the harness; no target HAL.
 M4_QEMU_SRCS := $(M4_PORT)/startup.c $(wildcard $(M4_QEMU_BOARD)/*.c) \
-                $(BX_DIR)/bx_runner.c $(BX_DIR)/bx_cases.c $(wildcard $(BX_DIR)/bx_case_*.c)
-BX_NATIVE_SRCS := $(BX_DIR)/bx_native.c $(BX_DIR)/bx_runner.c $(BX_DIR)/bx_cases.c \
+                $(BX_DIR)/bx_runner.c $(BX_DIR)/bx_cases.c $(BX_DIR)/bx_hal.c \
+                $(wildcard $(BX_DIR)/bx_case_*.c)
+BX_NATIVE_SRCS := $(BX_DIR)/bx_native.c $(BX_DIR)/bx_runner.c $(BX_DIR)/bx_cases.c $(BX_DIR)/bx_hal.c \
                   $(wildcard $(BX_DIR)/bx_case_*.c)
 
 m4obj = $(patsubst %.c,$(M4_DIR)/obj/%.o,$(1))

@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bxvec  # noqa: E402
-from bxvec import NEVER, I32_MAX, Record, q31  # noqa: E402
+from bxvec import I32_MAX, NEVER, Record, q31  # noqa: E402
 
 __all__ = ["bench_records", "run_counted", "main"]
 

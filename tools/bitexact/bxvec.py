@@ -487,6 +487,72 @@ def _fblin_pr(rng, n_in, n_out) -> list[Record]:
     return recs
 
 
+# events of the loop case (bx_case_loop.c)
+EV_ENABLE, EV_DISABLE, EV_CLEAR, EV_ESTOP, EV_SWAP, EV_FEED, EV_SETPOINT = (
+    1 << k for k in range(7))
+
+
+def _loop_params(kind: int, pd=None, pid=None, cap: int = 64, wdg: int = 0, num: int = 3,
+                 den: int = 4, pos_limit: int = I32_MAX, u_lim: float = 0.9) -> list[int]:
+    # 4096 counts per turn, pos_fs = 8 rad, vel_fs = 64 rad/s, T = 1 ms (period of the case)
+    rad_per_count = 2 * np.pi / 4096
+    enc = gain(2**31 * rad_per_count / 8.0, 0)
+    vel = gain(2**31 * rad_per_count / (64.0 * 1e-3), 0)
+    pd = pd or [*gain(0.8, 5), *gain(0.3, 5), q31(0.9), 3, 0]
+    pid = pid or [*gain(0.5, 5), *gain(2.0, 5), *gain(0.001, 5), *gain(0.3, 5), 5,
+                  -q31(0.9), q31(0.9), q31(0.3), 0, 0]
+    # the PD and PID gains of one controller share one shift: align them to the smallest
+    for lst, idx in ((pd, (0, 2)), (pid, (0, 2, 6))):
+        s = min(lst[i + 1] for i in idx)
+        for i in idx:
+            lst[i] = int(round(lst[i] * 2.0 ** (s - lst[i + 1])))
+            lst[i + 1] = s
+    return [kind, 0, *enc, *enc, *vel, *vel, q31(0.5), pos_limit, I32_MAX, -q31(u_lim),
+            q31(u_lim), wdg, cap, *pd, *pid, num, den, 0, 0]
+
+
+def _loop(rng, n_in, n_out) -> list[Record]:
+    recs = []
+    for i, kind in enumerate([1, 3, 0, 1, 3]):  # PD, PID_TDF, NONE, then event fuzz
+        n = 1200
+        counts = np.cumsum(np.round(40 * np.sin(np.linspace(0, 9, n)) +
+                                    rng.normal(0, 3, n))).astype(np.int64)
+        c0 = counts.astype(np.int32)
+        c1 = (counts // 2).astype(np.int32)
+        err = np.zeros(n, np.int32)
+        ev = np.zeros(n, np.int32)
+        r0 = signal_q31(rng, n, amp=0.05, periods=2)
+        r1 = np.zeros(n, np.int32)
+        uff = signal_q31(rng, n, amp=0.01, periods=4)
+        t_us = (np.arange(n) * 1000 + 17).astype(np.int64).astype(np.int32)
+        wdg = 0
+        if i < 3:
+            ev[2] |= EV_ENABLE
+            ev[5::50] |= EV_SETPOINT
+            ev[300] |= EV_SWAP
+            err[600] = 1              # encoder 0 fault: latched, zero output
+            ev[620] |= EV_CLEAR
+            ev[625] |= EV_ENABLE
+            ev[800] |= EV_ESTOP
+            ev[810] |= EV_CLEAR
+            ev[815] |= EV_ENABLE | EV_SWAP
+            ev[1000] |= EV_DISABLE
+            ev[1010] |= EV_ENABLE
+        else:
+            wdg = 40
+            ev = np.where(rng.random(n) < 0.05, rng.integers(0, 128, n), 0).astype(np.int32)
+            ev[::10] |= EV_FEED
+            ev[400:520] &= ~EV_FEED   # a feed gap: watchdog fault
+            err = np.where(rng.random(n) < 0.01, rng.integers(1, 4, n), 0).astype(np.int32)
+            c0 = np.where(rng.random(n) < 0.01, mixed_i32(rng, n), c0)  # position faults
+        p = _loop_params(kind, wdg=wdg, pos_limit=q31(0.9) if i >= 3 else I32_MAX)
+        inp = np.stack([c0, c1, err, ev, r0, r1, uff, t_us], axis=1)
+        recs.append(Record("loop", f"loop_{i}_k{kind}", p, inp, n_out))
+    bad = _loop_params(1, pd=[*gain(0.8, 5), *gain(0.3, 5), q31(0.9), 64, 0], cap=64)
+    recs.append(Record("loop", "loop_bad_delay", bad, np.zeros((4, n_in), np.int32), n_out))
+    return recs
+
+
 def _calib(rng, n_in, n_out) -> list[Record]:
     n = 400
     x = mixed_i32(rng, n)
@@ -506,7 +572,8 @@ RUNNER: str | None = None
 
 GENERATORS = {"fixed": _fixed, "delay": _delay, "ref_pid": _ref_pid, "pd": _pd, "pr": _pr,
               "pid_tdf": _pid_tdf, "receptance": _receptance, "vel": _vel, "trig": _trig,
-              "fblin": _fblin, "fblin_pr": _fblin_pr, "calib": _calib}
+              "fblin": _fblin, "fblin_pr": _fblin_pr, "calib": _calib,
+              "loop": _loop}
 
 
 

@@ -22,7 +22,9 @@
  */
 #include "bx_have.h"
 
-#if defined(BX_HAVE_tau_loop)
+/* tau_loop links every controller, so the case waits for all of them. */
+#if defined(BX_HAVE_tau_loop) && defined(BX_HAVE_tau_pd) && defined(BX_HAVE_tau_pr) && \
+    defined(BX_HAVE_tau_pid_tdf) && defined(BX_HAVE_tau_receptance) && defined(BX_HAVE_tau_vel)
 #include "bx_case.h"
 #include "bx_hal.h"
 #include "tau/tau_loop.h"

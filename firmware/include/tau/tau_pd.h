@@ -14,11 +14,12 @@
  *   x, v   Q31 fractions of the position and velocity full scales chosen by the quantizer.
  *   u, Q   Q31 fractions of the output (actuator) full scale; 0 < Q <= 1.
  *   kp, kd scaled gains (tau_gain_t) in output-units per input-unit: kp = Kp·x_fs/u_fs,
- *          kd = Kd·v_fs/u_fs. Both gains share one shift s (a zero gain may carry any valid
- *          shift); s >= TAU_GAIN_ACC_SHIFT_MIN, s <= TAU_PD_SHIFT_MAX, |kp.m| + |kd.m| <
- *          TAU_PD_MANT_SUM_MAX. Precision: a gain with |m| >= 2^23 keeps >= 24 significant bits;
- *          init rejects a nonzero gain with |m| < 2^23 (TAU_ERR_RANGE). See
- *          docs/fixed-point-controllers.md.
+ *          kd = Kd·v_fs/u_fs. Init aligns them to one shift s (that of the larger gain, capped
+ *          at TAU_PD_SHIFT_MAX, lowered until |m_kp| + |m_kd| < TAU_PD_MANT_SUM_MAX); the smaller
+ *          gain is rounded onto that grid. Init rejects (TAU_ERR_RANGE) a nonzero gain left with
+ *          fewer than 24 significant bits (|m| < 2^23 at s), i.e. gains more than ~2^7 apart:
+ *          the quantizer scales x_fs and v_fs to keep them closer. A gain given already at the
+ *          common shift is used exactly. See docs/fixed-point-controllers.md.
  *
  * Status bits (tau_pd_t.status, those of the last step only)
  *   TAU_STATUS_SAT_OUT    clamp: the force entering the delay line was clamped at ±Q this step
@@ -37,8 +38,8 @@
 #define TAU_PD_SAT_CLAMP 0u /* sat(a) = min(max(a, −1), 1) */
 #define TAU_PD_SAT_TANH 1u  /* sat(a) = tanh(a), fixed-point, see tau_pd_tanh() */
 
-#define TAU_PD_SHIFT_MAX 62                           /* largest common gain shift */
-#define TAU_PD_MANT_SUM_MAX ((uint32_t)3u << 30)      /* |kp.m| + |kd.m| must be below this */
+#define TAU_PD_SHIFT_MAX 59                      /* largest common gain shift */
+#define TAU_PD_MANT_SUM_MAX ((uint32_t)3u << 29) /* |kp.m| + |kd.m| at the common shift */
 
 /* Maximum error of tau_pd_tanh() against tanh() in double over the whole input range, in Q31
  * LSB (2^-31); measured and asserted by tests/firmware/test_tau_pd.c. */
@@ -55,14 +56,17 @@ typedef struct {
 /* State. Fields are private (derived from cfg at init/set_cfg); read `status` only. */
 typedef struct {
     const tau_pd_cfg_t *cfg;
-    int32_t m[2];      /* −kp.m, −kd.m (clamp) or the same divided by Q (tanh) */
-    int64_t rnd;       /* rounding constant 2^(sh−1) */
-    int64_t t_hi;      /* clamp: accumulator threshold above which u = +Q */
-    int64_t t_lo;      /* clamp: accumulator threshold below which u = −Q */
-    uint32_t mul;      /* narrowing multiplier (see tau_pd.c) */
+    int64_t acc0;      /* accumulator start: rounding and clamp offset (firmware/src/tau_ctl.h) */
+    int32_t m[2];      /* −kp.m, −kd.m at the common shift s */
+    uint64_t span;     /* clamp: in range iff acc − acc0 + rnd < span; 0 in tanh mode */
+    uint32_t mul;      /* narrowing multiplier */
     uint32_t sh;       /* narrowing shift */
+    int32_t base;      /* narrowing offset */
+    int64_t t_base;    /* slow path: true accumulator = accb + t_base */
+    int64_t t_lo;      /* slow path: below −Q iff accumulator < t_lo */
+    uint32_t recip;    /* tanh: 2^(31+r)/Q, in [2^31, 2^32) */
+    uint32_t recip_sh; /* tanh: s + r */
     tau_q31_t q;       /* Q */
-    tau_q31_t q_knee;  /* tanh: Q·tanh(1), the SAT_OUT threshold */
     uint8_t sat;
     tau_delay_t delay;
     uint32_t status;   /* TAU_STATUS_* of the last step */
@@ -88,8 +92,9 @@ tau_err_t tau_pd_set_cfg(tau_pd_t *c, const tau_pd_cfg_t *cfg);
  * Scaling: p = −kp·x − kd·v is accumulated exactly in 64 bits (x·m products, 2.62-style, sum
  * bounded by the mantissa-sum rule so it cannot overflow), rounded half up once to Q31.
  * Clamp: u = clamp(p, −Q, Q), exact to 0.5 LSB (the clamp is done on the exact accumulator).
- * Tanh: a = p/Q is formed with the gains divided by Q at init, held in a 64-bit Q31 (no
- * intermediate saturation), and u = Q·tanh(a); error <= TAU_PD_STEP_TANH_MAX_ERR_LSB.
+ * Tanh: a = p/Q is the exact accumulator times a 32-bit reciprocal of Q (relative error
+ * <= 2^-32, so a cancelling sum stays accurate), held as a 64-bit Q31 (no intermediate
+ * saturation); u = Q·tanh(a); error <= TAU_PD_STEP_TANH_MAX_ERR_LSB.
  * Never fails; never wraps. */
 tau_q31_t tau_pd_step(tau_pd_t *c, tau_q31_t x, tau_q31_t v);
 

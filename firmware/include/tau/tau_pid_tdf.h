@@ -19,20 +19,28 @@
  *
  * Scaling
  *   y, r, u, u_min, u_max: Q31 (y and r in one position full scale; u in the output full scale).
- *   kp, kd, K0 (and kp+K0, formed at init) share one shift s in [TAU_GAIN_ACC_SHIFT_MIN,
- *   TAU_PID_TDF_SHIFT_MAX]; ki has its own shift s_i in [s, 62] so that a small per-sample
- *   integral gain keeps its precision; every nonzero gain needs |m| >= 2^23 (>= 24 significant
- *   bits). |kp+K0| + |kd| + |K0| mantissas sum below TAU_PID_TDF_MANT_SUM_MAX.
- *   The integrator holds Σ α exactly (int64, never rounded); its term ki·Σα is formed exactly in
- *   96 bits each step, so the integral carries no accumulated rounding error. The output is the
- *   exact sum rounded half up once and clamped: error <= 0.5 LSB plus the derivative filter's
- *   rounding (see docs/fixed-point-controllers.md for the bound).
+ *   Proportional path: kp and K0 are aligned at init to one shift s <= TAU_PID_TDF_SHIFT_MAX (that
+ *   of the larger, lowered until |kp+K0| + |kd| + |K0| mantissas sum below
+ *   TAU_PID_TDF_MANT_SUM_MAX); kp+K0 is formed exactly on that grid.
+ *   Derivative: kd keeps its own mantissa when its shift s_d <= s: d is scaled by 2^(s − s_d)
+ *   (saturating, TAU_STATUS_SAT_ACC) instead, so a per-sample kd much larger than kp keeps all its
+ *   bits (s − s_d <= 30); a kd smaller than the grid is rounded onto it.
+ *   Integral: the integrator holds Σα·2^k exactly (int64, never rounded) and the term
+ *   ki·Σα is formed exactly from a 96-bit product each step, so ki keeps 31 significant bits
+ *   for any per-sample ki from 2^-(s+2) up to the proportional gains' scale (s_i − s in [2, 32]
+ *   after normalisation; a larger ki is rounded to 29+ bits, a smaller one is rejected).
+ *   Every nonzero gain must keep >= 24 significant bits (TAU_ERR_RANGE otherwise).
+ *   Ranges: the integral term is limited to ±2 output full scales (TAU_STATUS_SAT_INT).
+ *   The output is the exact sum rounded half up once and clamped: error <= 0.5 LSB plus the
+ *   derivative filter's rounding (see docs/fixed-point-controllers.md for the bound).
  *   d_beta: Q31 in (0, 1]; TAU_Q31_MAX means "no filter" (df = d exactly).
- *   kb: back-calculation gain per sample, Q31 in [0, 1].
+ *   kb: back-calculation gain per sample, Q31 in [0, 1).
  *
  * Bumpless gain change: tau_pid_tdf_set_cfg() swaps gains at a step boundary and rewrites the
- * integrator so that the new gains give, on the last step's inputs, the same unclamped output
- * u* as the old gains did: the next output starts from where the old law left it.
+ * integral term so that the new gains give, on the last step's inputs, the last output u (the
+ * clamped value): the next output starts from where the old law left it. The accumulated
+ * integral is carried as a constant part of the integral term; integration continues from
+ * there with the new ki.
  *
  * Status bits (tau_pid_tdf_t.status, last step)
  *   TAU_STATUS_SAT_OUT     u was clamped to u_min/u_max
@@ -54,8 +62,9 @@
 #define TAU_PID_TDF_AW_CONDITIONAL 0u /* conditional integration (clamping) */
 #define TAU_PID_TDF_AW_BACKCALC 1u    /* back-calculation with gain kb */
 
-#define TAU_PID_TDF_SHIFT_MAX 30 /* common shift of kp, kd, K0: the output range needs s <= 30 */
+#define TAU_PID_TDF_SHIFT_MAX 28 /* common shift of kp, K0: the integral's range needs s <= 28 */
 #define TAU_PID_TDF_MANT_SUM_MAX ((uint32_t)1u << 31)
+#define TAU_PID_TDF_DSHIFT_MAX 30 /* largest derivative pre-scale s − s_d */
 
 #define TAU_PID_TDF_STATUS_BUMPLESS (1u << 8)
 
@@ -74,32 +83,39 @@ typedef struct {
 /* State. Fields are private; read `status` only. */
 typedef struct {
     const tau_pid_tdf_cfg_t *cfg;
-    int32_t m_p, m_d, m_0; /* −(kp+K0), −kd, K0 mantissas at shift sh */
-    uint32_t m_i;          /* |ki| mantissa (sign in i_neg) */
-    uint32_t i_mul, i_sh;  /* integrator readout: shift by (s_i − sh), see tau_pid_tdf.c */
-    uint8_t i_neg;         /* 1 when −ki < 0 */
-    int64_t rnd;
-    int64_t t_hi, t_lo;    /* accumulator thresholds of u_max, u_min */
-    uint32_t mul, sh;
-    tau_q31_t u_min, u_max;
+    int64_t acc0;          /* accumulator start: rounding, clamp offset and the bias part of I */
+    uint64_t span;         /* output in range iff acc < span (unsigned) */
+    int64_t t_base, t_lo;  /* slow path */
+    uint32_t mul, sh;      /* narrowing */
+    int32_t base;
+    int32_t m_p, m_d, m_0; /* −(kp+K0), −kd, K0 mantissas */
+    int32_t pk;            /* ±2^k: integrator increment factor (sign of −ki) */
+    uint32_t m_i;          /* |ki| mantissa, normalised to [2^30, 2^31) (or denormalised) */
+    int32_t ihi;           /* integrator bound, high word */
+    uint32_t dsh;          /* derivative pre-scale s − s_d */
     tau_q31_t d_beta, kb;
+    tau_q31_t u_min, u_max;
+    uint32_t s;            /* common shift */
     uint8_t aw;
-    int64_t isum;          /* Σ α (exact) */
-    int64_t isum_max;      /* |isum| bound (range of the integral term) */
-    int64_t dfilt;         /* df in Q31.31 (int64) */
+    int64_t acc0_nb;       /* acc0 without the bias */
+    int64_t bias;          /* constant part of the integral term [2^-s output LSB] */
+    int64_t bias_lim;
+    int64_t isum;          /* Σ α·2^k (exact) */
+    int64_t isum_lim;
+    int64_t dfilt;         /* derivative filter state, Q31.31 of the pre-scaled d */
+    tau_q31_t df;          /* filtered, pre-scaled derivative of the last step */
     tau_q31_t y_prev;
-    uint8_t have_prev;
+    tau_q31_t u_last;      /* output of the last step (bumpless target) */
     tau_delay_t delay;
     uint32_t status;
-    uint32_t pending;      /* status bits to report at the next step */
+    uint32_t pending;      /* bits for the next step: first-step and BUMPLESS/SAT_INT */
 } tau_pid_tdf_t;
 
 /* Initialise over the caller-owned delay buffer buf[capacity] (power of two). Integrator,
  * filter and history are 0; the first step after init/reset has d = 0.
  * Errors (c unchanged): TAU_ERR_NULL; TAU_ERR_CAPACITY; TAU_ERR_RANGE (delay > capacity − 1,
- * a gain shift out of range, < 24 significant bits, mantissa sum too large, kp+K0 overflowing
- * the mantissa, u_min > u_max, d_beta <= 0, kb outside [0, 1)); TAU_ERR_CONFIG (kp, kd, K0 with
- * different shifts, ki with a shift below theirs, unknown aw). */
+ * a gain shift out of range, < 24 significant bits, kd more than 2^30 above the grid, ki too small
+ * for the grid, u_min > u_max, d_beta <= 0, kb < 0); TAU_ERR_CONFIG (unknown aw). */
 tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32_t *buf,
                            uint32_t capacity);
 
@@ -107,9 +123,10 @@ tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32
 void tau_pid_tdf_reset(tau_pid_tdf_t *c);
 
 /* Bumpless gain change at a step boundary (call between two steps). Same checks as init; the
- * delay must be unchanged (TAU_ERR_CONFIG). The integrator is rewritten so that the new gains
- * reproduce the last unclamped output u*; if that needs an integral beyond its range it is
- * clamped there (TAU_STATUS_SAT_INT at the next step). On error the old config stays. */
+ * delay must be unchanged (TAU_ERR_CONFIG). The integral term is rewritten so that the new gains
+ * reproduce the last output u on the last inputs; if that needs an integral beyond its range it
+ * is clamped there (TAU_STATUS_SAT_INT at the next step). Before the first step it only swaps.
+ * On error the old config stays. */
 tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg);
 
 /* One period with setpoint r and measurement y; returns u (see the sampled form above).

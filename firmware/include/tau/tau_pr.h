@@ -19,10 +19,12 @@
  * capacity must exceed the largest delay read from it.
  *
  * Scaling: x[i], u, u_min, u_max are Q31 (each state has its own full scale, chosen by the
- * quantizer); every nonzero gain (k_i and r_j) shares one shift s in
- * [TAU_GAIN_ACC_SHIFT_MIN, TAU_PR_SHIFT_MAX], has |m| >= 2^23 (>= 24 significant bits), and the
- * mantissa magnitudes sum below TAU_PR_MANT_SUM_MAX, so the 64-bit accumulator cannot overflow.
- * The sum is exact; it is rounded half up once and clamped: |u − u_exact| <= 0.5 LSB.
+ * quantizer). Init aligns every gain (k_i and r_j) to one shift s (that of the largest gain,
+ * capped at TAU_PR_SHIFT_MAX, lowered until the mantissa magnitudes sum below
+ * TAU_PR_MANT_SUM_MAX, so the 64-bit accumulator cannot overflow); smaller gains are rounded onto
+ * that grid and must keep >= 24 significant bits (|m| >= 2^23), else TAU_ERR_RANGE. Gains given
+ * at the common shift are used exactly. The sum is exact, rounded half up once and clamped:
+ * |u − u_exact| <= 0.5 LSB.
  *
  * Status bits (tau_pr_t.status, last step): TAU_STATUS_SAT_OUT (u clamped),
  * TAU_STATUS_DELAY_FILL (a delayed term still reads pre-fill history, 0).
@@ -38,8 +40,8 @@
 
 #define TAU_PR_MAX_STATES 8u  /* n: states with an instantaneous gain */
 #define TAU_PR_MAX_DELAYED 4u /* delayed terms (and delay lines) */
-#define TAU_PR_SHIFT_MAX 62
-#define TAU_PR_MANT_SUM_MAX ((uint32_t)3u << 30) /* Σ|m| over every gain must be below this */
+#define TAU_PR_SHIFT_MAX 59
+#define TAU_PR_MANT_SUM_MAX ((uint32_t)3u << 29) /* Σ|m| over every gain, at the common shift */
 
 typedef struct {
     tau_gain_t r;   /* gain on the delayed state */
@@ -58,19 +60,19 @@ typedef struct {
 /* State. Fields are private; read `status` only. */
 typedef struct {
     const tau_pr_cfg_t *cfg;
-    uint8_t n_inst;                      /* nonzero instantaneous gains, compacted */
-    uint8_t inst_idx[TAU_PR_MAX_STATES];
-    int32_t inst_m[TAU_PR_MAX_STATES];
-    uint8_t n_del;
-    uint8_t n_lines;
-    uint8_t del_line[TAU_PR_MAX_DELAYED];
-    uint32_t del_tap[TAU_PR_MAX_DELAYED];
-    int32_t del_m[TAU_PR_MAX_DELAYED];
-    uint8_t line_src[TAU_PR_MAX_DELAYED];
-    int64_t rnd;
-    int64_t t_hi, t_lo;
-    uint32_t mul, sh;
+    int64_t acc0;                      /* accumulator start (rounding and clamp offset) */
+    uint64_t span;                     /* in range iff acc < span (unsigned) */
+    int64_t t_base, t_lo;              /* slow path: true accumulator and lower threshold */
+    uint32_t mul, sh;                  /* narrowing */
+    int32_t base;
     tau_q31_t u_min, u_max;
+    int32_t k_m[TAU_PR_MAX_STATES];    /* instantaneous mantissas at the common shift */
+    int32_t d_m[TAU_PR_MAX_DELAYED];   /* delayed-term mantissas */
+    uint32_t d_tap[TAU_PR_MAX_DELAYED];
+    uint8_t d_line[TAU_PR_MAX_DELAYED];
+    uint8_t line_src[TAU_PR_MAX_DELAYED];
+    uint8_t n_states, n_del, n_lines;
+    uint8_t fast;                      /* 1: the Eq. (42) shape (see tau_pr.c) */
     tau_delay_t line[TAU_PR_MAX_DELAYED];
     uint32_t status;
 } tau_pr_t;
@@ -81,9 +83,8 @@ uint32_t tau_pr_lines(const tau_pr_cfg_t *cfg);
 /* Initialise; bufs[l]/caps[l] for l < tau_pr_lines(cfg) are the caller-owned line storages
  * (power-of-two capacities); both may be NULL when no term is delayed. History is 0.
  * Errors (c unchanged): TAU_ERR_NULL; TAU_ERR_CAPACITY; TAU_ERR_RANGE (a delay >= its line's
- * capacity, a gain shift out of range, < 24 significant bits, mantissa sum too large, src >=
- * n_states, u_min > u_max); TAU_ERR_CONFIG (n_states 0 or > 8, n_delayed > 4, gains with
- * different shifts). */
+ * capacity, a gain shift out of range, < 24 significant bits at the common shift, src >=
+ * n_states, u_min > u_max); TAU_ERR_CONFIG (n_states 0 or > 8, n_delayed > 4). */
 tau_err_t tau_pr_init(tau_pr_t *c, const tau_pr_cfg_t *cfg, int32_t *const bufs[],
                       const uint32_t caps[]);
 
@@ -100,7 +101,7 @@ tau_q31_t tau_pr_step(tau_pr_t *c, const tau_q31_t *x);
 
 /* Fill *cfg with Eq. (42): states (e1, e2, e3, e4), k = (−kp, 0, −alpha1, −alpha2), one delayed
  * term +kr on e1 delayed `delay` samples. Gains are given with the paper's sign (kp, kr, alpha1,
- * alpha2 as printed) and must share one shift. TAU_ERR_NULL, or TAU_ERR_RANGE when a gain
+ * alpha2 as printed). TAU_ERR_NULL, or TAU_ERR_RANGE when a gain
  * mantissa is INT32_MIN (cannot be negated). Validity is checked by init. */
 tau_err_t tau_pr_cfg_eq42(tau_pr_cfg_t *cfg, tau_gain_t kp, tau_gain_t kr, tau_gain_t alpha1,
                           tau_gain_t alpha2, uint32_t delay, tau_q31_t u_min, tau_q31_t u_max);

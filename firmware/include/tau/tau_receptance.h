@@ -8,9 +8,10 @@
  * whatever the number of coordinates): two caller-owned lines of capacity > Nf and > Ng.
  *
  * Scaling: q[i], q̇[i] Q31 (per coordinate full scales chosen by the quantizer); u, u_ff, u_min,
- * u_max Q31 of the output full scale. Every nonzero gain (f and g together) shares one shift s in
- * [TAU_GAIN_ACC_SHIFT_MIN, TAU_RECEPTANCE_SHIFT_MAX], has |m| >= 2^23 (>= 24 significant bits),
- * and Σ|f.m| and Σ|g.m| are each below TAU_RECEPTANCE_MANT_SUM_MAX. Each path's sum is exact in
+ * u_max Q31 of the output full scale. Init aligns every gain (f and g together) to one shift s
+ * (that of the largest gain, capped at TAU_RECEPTANCE_SHIFT_MAX, lowered until Σ|f.m| and Σ|g.m|
+ * are each below TAU_RECEPTANCE_MANT_SUM_MAX); a smaller gain is rounded onto that grid and must
+ * keep >= 24 significant bits (|m| >= 2^23), else TAU_ERR_RANGE. Each path's sum is exact in
  * 64 bits, rounded half up once to Q31 and saturated (TAU_STATUS_SAT_ACC) before its delay line;
  * the output is the saturating sum of the two delayed partial sums and u_ff, clamped.
  * Error against the exact law: <= 1 LSB (two 0.5 LSB roundings) while no path saturates.
@@ -29,8 +30,8 @@
 #include "tau/tau_fixed.h"
 
 #define TAU_RECEPTANCE_MAX_COORDS 8u
-#define TAU_RECEPTANCE_SHIFT_MAX 62
-#define TAU_RECEPTANCE_MANT_SUM_MAX ((uint32_t)3u << 30)
+#define TAU_RECEPTANCE_SHIFT_MAX 59
+#define TAU_RECEPTANCE_MANT_SUM_MAX ((uint32_t)3u << 29) /* per path, at the common shift */
 
 typedef struct {
     uint8_t n;                               /* coordinates, 1..TAU_RECEPTANCE_MAX_COORDS */
@@ -44,11 +45,14 @@ typedef struct {
 /* State. Fields are private; read `status` only. */
 typedef struct {
     const tau_receptance_cfg_t *cfg;
+    int64_t acc0;    /* path accumulator start (rounding and Q31-saturation offset) */
+    uint64_t span;   /* path sum in the Q31 range iff acc < span (unsigned) */
+    int64_t t_base, t_lo;
+    uint32_t mul, sh;
+    int32_t base;
     uint8_t n;
     int32_t mf[TAU_RECEPTANCE_MAX_COORDS];
     int32_t mg[TAU_RECEPTANCE_MAX_COORDS];
-    int64_t rnd;
-    uint32_t sh;
     tau_q31_t u_min, u_max;
     tau_delay_t line_f, line_g;
     uint32_t status;
@@ -56,8 +60,8 @@ typedef struct {
 
 /* Initialise over two caller-owned lines (power-of-two capacities). History is 0.
  * Errors (c unchanged): TAU_ERR_NULL; TAU_ERR_CAPACITY; TAU_ERR_RANGE (a delay >= its capacity,
- * a gain shift out of range, < 24 significant bits, mantissa sum too large, u_min > u_max);
- * TAU_ERR_CONFIG (n == 0 or n > 8, gains with different shifts). */
+ * a gain shift out of range, < 24 significant bits at the common shift, u_min > u_max);
+ * TAU_ERR_CONFIG (n == 0 or n > 8). */
 tau_err_t tau_receptance_init(tau_receptance_t *c, const tau_receptance_cfg_t *cfg,
                               int32_t *buf_f, uint32_t cap_f, int32_t *buf_g, uint32_t cap_g);
 

@@ -37,6 +37,7 @@ typedef struct {
     tau_gain_t scale;
     tau_q31_t beta;
     int64_t vf;        /* filter state, Q31 << 31 */
+    tau_q31_t v;       /* last output */
     uint32_t prev;     /* previous count (as unsigned, for the modular difference) */
     uint8_t have_prev;
     uint32_t status;

@@ -1,0 +1,181 @@
+/* tau_ctl.h — private helpers shared by the controllers (tau_pd, tau_pr, tau_pid_tdf,
+ * tau_receptance). Not API: nothing outside firmware/src includes this file.
+ *
+ * Common-shift accumulation. A controller's gains are brought to one shift S at init
+ * (tau_ctl_align), so that a step is a chain of exact 32x32->64 multiply-accumulates (SMLAL)
+ * followed by ONE rounding and clamp:
+ *
+ *     u = clamp(floor((2^(S-1) + Σ x_i·m_i) / 2^S), lo, hi)      (= round half up, clamped)
+ *
+ * The accumulator starts at acc0 = 2^(S-1) − base·2^S, where base is the lower clamp limit
+ * (raised to the smallest result the accumulator can reach when S is large), so that
+ *
+ *     accb = acc0 + Σ x_i·m_i  lies in [0, span)  <=>  the result lies in [lo, hi]
+ *
+ * (one unsigned 64-bit compare of the signed accb), and then floor(accb / 2^S) < 2^32, whose shift needs only the
+ * low word of the product chain:
+ *
+ *     S <= 32:  floor(accb/2^S) = hi32·2^(32-S) + floor(lo32·2^(32-S) / 2^32)   (UMULL + MLA)
+ *     S >  32:  floor(accb/2^S) = hi32 >> (S-32)                                (LSR)
+ *
+ * encoded branch-free as ((hi32·mul + umulhi(lo32, mul)) >> sh) + base with (mul, sh) =
+ * (2^(32-S), 0) or (1, S-32). Exact: error <= 0.5 LSB against the real-valued law.
+ * Out of range (the rare path) the true accumulator is accb + t_base and the side is acc < t_lo.
+ *
+ * Headroom: with Σ|m_i| < 3·2^29 and |x_i| <= 2^31, |Σ x_i·m_i| <= 0.75·2^62, |t_base| <= 2^62
+ * and |acc0 + Σ| < 1.875·2^62: the signed 64-bit chain never overflows (no UB, no wrap), and a
+ * negative accb is >= 2^63 as unsigned, above every span.
+ */
+#ifndef TAU_CTL_H
+#define TAU_CTL_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "tau/tau_delay.h"
+#include "tau/tau_err.h"
+#include "tau/tau_fixed.h"
+
+#if defined(__ARM_FEATURE_DSP) && (__ARM_FEATURE_DSP == 1)
+#define TAU_CTL_HAVE_DSP 1
+#include <arm_acle.h>
+#else
+#define TAU_CTL_HAVE_DSP 0
+#endif
+
+/* Largest common shift a controller uses (see tau_ctl_narrow_setup). */
+#define TAU_CTL_SHIFT_MAX 59
+/* Mantissa-sum bound of one accumulator: Σ|m| < 3·2^29 keeps |Σ x·m| <= 0.75·2^62, so that the
+ * accumulator with its start value stays below 2^63 in magnitude (signed, no wrap). */
+#define TAU_CTL_MANT_SUM_MAX ((uint64_t)3 << 29)
+/* Smallest mantissa magnitude of a nonzero gain after alignment: >= 24 significant bits. */
+#define TAU_CTL_MANT_MIN ((int32_t)1 << 23)
+
+/* Narrowing constants for one accumulator (see the file comment). */
+typedef struct {
+    int64_t acc0;   /* 2^(S-1) − t_base: the accumulator's start value */
+    uint64_t span;  /* (hi_eff − base + 1)·2^S, or 0 when no reachable result is in range */
+    int64_t t_base; /* base·2^S (exact) */
+    int64_t t_lo;   /* lo·2^S saturated to int64: acc < t_lo  <=>  result < lo */
+    uint32_t mul;   /* 2^(32-S) for S <= 32, else 1 */
+    uint32_t sh;    /* 0 for S <= 32, else S-32 */
+    int32_t base;   /* max(lo, smallest reachable result) */
+} tau_ctl_narrow_t;
+
+/* Bring n gains to one shift S: S = min(s_max, smallest shift among the nonzero gains), lowered
+ * while the aligned mantissas m[i] = round_half_up(g[i].m · 2^(S − g[i].s)) have Σ|m[i]| >=
+ * sum_max (sum_max <= 2^32 keeps each |m[i]| < 2^31). Every shift is a right shift (S <= every
+ * nonzero gain's shift), so the largest gain keeps its bits and smaller ones are rounded onto the
+ * common grid (a gain given at S is used exactly). Errors: TAU_ERR_RANGE when a gain is invalid
+ * (shift outside [TAU_GAIN_ACC_SHIFT_MIN, 62], mantissa INT32_MIN), when S would drop below
+ * TAU_GAIN_ACC_SHIFT_MIN, or when a nonzero gain keeps fewer than 24 significant bits
+ * (|m[i]| < 2^23). Outputs are written only on success. */
+tau_err_t tau_ctl_align(const tau_gain_t *g, unsigned n, int s_max, uint64_t sum_max, int32_t *m,
+                        uint32_t *s);
+
+/* round_half_up(m · 2^-k) for any k (k >= 64 gives 0). */
+int64_t tau_ctl_shr_round(int64_t m, unsigned k);
+
+/* Narrowing constants for shift s (TAU_GAIN_ACC_SHIFT_MIN..TAU_CTL_SHIFT_MAX) and the clamp
+ * [lo, hi] (lo <= hi), for sums |Σ x·m| <= 0.75·2^62 (the headroom rule). */
+void tau_ctl_narrow_setup(tau_ctl_narrow_t *nw, uint32_t s, tau_q31_t lo, tau_q31_t hi);
+
+/* The in-range result from accb (see the file comment). */
+static inline int32_t tau_ctl_shift(int64_t acc, uint32_t mul, uint32_t sh, int32_t base)
+{
+    uint32_t lo = (uint32_t)(uint64_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    uint32_t t = (uint32_t)(((uint64_t)lo * mul) >> 32);
+    return (int32_t)(((hi * mul + t) >> sh) + (uint32_t)base);
+}
+
+/* True when acc (started at acc0) is in range: one unsigned compare. */
+static inline bool tau_ctl_in_range(int64_t acc, uint64_t span)
+{
+    return (uint64_t)acc < span;
+}
+
+/* True when the out-of-range acc (started at acc0) lies below lo (else above hi). */
+static inline bool tau_ctl_below(int64_t acc, int64_t t_base, int64_t t_lo)
+{
+    return acc + t_base < t_lo; /* the true accumulator, |.| < 2^63 */
+}
+
+/* a - b saturated to Q31 (QSUB on cores with the DSP extension; same result everywhere). */
+static inline int32_t tau_ctl_qsub(int32_t a, int32_t b)
+{
+#if TAU_CTL_HAVE_DSP
+    return __qsub(a, b);
+#else
+    return tau_q31_sub(a, b);
+#endif
+}
+
+/* a + b saturated to Q31. */
+static inline int32_t tau_ctl_qadd(int32_t a, int32_t b)
+{
+#if TAU_CTL_HAVE_DSP
+    return __qadd(a, b);
+#else
+    return tau_q31_add(a, b);
+#endif
+}
+
+/* Saturating add/sub with a saturation flag: on cores with the DSP extension QADD/QSUB and the
+ * sticky Q bit (cleared by TAU_CTL_Q_CLEAR at the start of a step, read once by TAU_CTL_Q_READ);
+ * elsewhere an exact overflow test per operation. Both give the same results and the same flag.
+ * Usage: uint32_t qf = 0; TAU_CTL_Q_CLEAR(); x = TAU_CTL_QSUB(a, b, qf); ...; TAU_CTL_Q_READ(qf);
+ * then qf is 1 when any of them saturated. */
+#if TAU_CTL_HAVE_DSP && defined(__ARM_FEATURE_QBIT)
+/* The ACLE Q-bit intrinsics: GCC orders them against QADD/QSUB (plain inline asm would not). */
+#define TAU_CTL_Q_CLEAR() __set_saturation_occurred(0)
+#define TAU_CTL_Q_READ(flag) ((flag) = (uint32_t)(__saturation_occurred() != 0))
+#define TAU_CTL_QSUB(a, b, flag) __qsub((a), (b))
+#define TAU_CTL_QADD(a, b, flag) __qadd((a), (b))
+#else
+static inline int32_t tau_ctl_qsub_flag(int32_t a, int32_t b, uint32_t *flag)
+{
+    int64_t w = (int64_t)a - b;
+    int32_t r = tau_sat_q31(w);
+    *flag |= (uint32_t)(r != w);
+    return r;
+}
+static inline int32_t tau_ctl_qadd_flag(int32_t a, int32_t b, uint32_t *flag)
+{
+    int64_t w = (int64_t)a + b;
+    int32_t r = tau_sat_q31(w);
+    *flag |= (uint32_t)(r != w);
+    return r;
+}
+#define TAU_CTL_Q_CLEAR() ((void)0)
+#define TAU_CTL_Q_READ(flag) ((void)0)
+#define TAU_CTL_QSUB(a, b, flag) tau_ctl_qsub_flag((a), (b), &(flag))
+#define TAU_CTL_QADD(a, b, flag) tau_ctl_qadd_flag((a), (b), &(flag))
+#endif
+
+/* tau_delay_step() plus the DELAY_FILL status, with the line's fields held in registers across
+ * the buffer store (the header's inline version must reload them because the int32_t store may
+ * alias them). Same effect on *d as tau_delay_push() followed by tau_delay_read(). */
+static inline int32_t tau_ctl_delay_step(tau_delay_t *d, int32_t x, uint32_t *st)
+{
+    const tau_delay_t l = *d; /* one LDM for the fields */
+    int32_t *buf = l.buf;
+    uint32_t mask = l.mask;
+    uint32_t n = l.delay;
+    uint32_t cnt = l.count;
+    uint32_t head = (l.head + 1u) & mask;
+    d->head = head;
+    buf[head] = x;
+    int32_t y = buf[(head - n) & mask];
+    if (cnt <= n) {
+        cnt++;
+        d->count = cnt;
+        d->valid = (cnt > n);
+        if (cnt <= n) {
+            *st |= TAU_STATUS_DELAY_FILL;
+        }
+    }
+    return y;
+}
+
+#endif /* TAU_CTL_H */

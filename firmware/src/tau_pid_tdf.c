@@ -1,0 +1,368 @@
+/* tau_pid_tdf.c — PID plus time-delayed feedback with anti-windup and bumpless gain change
+ * (see tau_pid_tdf.h). */
+#include "tau/tau_pid_tdf.h"
+
+#include <stddef.h>
+
+#include "tau_ctl.h"
+
+#define PEND_FIRST (1u << 31) /* private pending bit: no step since init/reset */
+
+/* round(a · b / 2^s) for |a| < 2^63, 0 <= b < 2^32, s in [32, 94]; exact 96-bit product. */
+static int64_t mul_i64_u32_shr(int64_t a, uint32_t b, unsigned s)
+{
+    uint64_t al = (uint32_t)(uint64_t)a;
+    int64_t ah = a >> 32;
+    uint64_t pl = al * b;
+    int64_t H = ah * (int64_t)b + (int64_t)(pl >> 32); /* a·b = H·2^32 + low word */
+    unsigned k = s - 32u;
+    if (k == 0u) {
+        return H + (int64_t)((uint32_t)pl >> 31);
+    }
+    if (k >= 63u) {
+        return 0;
+    }
+    return (H + ((int64_t)1 << (k - 1u))) >> k;
+}
+
+/* v·2^k for k >= 0 saturated to ±lim, or round(v·2^k) for k < 0. */
+static int64_t scale_pow2(int64_t v, int k, int64_t lim)
+{
+    if (k <= 0) {
+        return tau_i64_shr_round(v, (unsigned)(-k));
+    }
+    if (k >= 63 || v > (lim >> k) || v < -(lim >> k)) {
+        return (v > 0) ? lim : (v < 0 ? -lim : 0);
+    }
+    return (int64_t)((uint64_t)v << k);
+}
+
+/* Validate cfg and derive every step constant into *c (c untouched on error). The integrator,
+ * filter and bias are not touched. */
+static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
+{
+    if (cfg->aw != TAU_PID_TDF_AW_CONDITIONAL && cfg->aw != TAU_PID_TDF_AW_BACKCALC) {
+        return TAU_ERR_CONFIG;
+    }
+    if (cfg->u_min > cfg->u_max || cfg->d_beta <= 0 || cfg->kb < 0) {
+        return TAU_ERR_RANGE;
+    }
+    const tau_gain_t gv[4] = {cfg->kp, cfg->kd, cfg->ki, cfg->k0};
+    for (unsigned i = 0; i < 4u; i++) {
+        if (gv[i].m != 0 && (tau_gain_check_acc(gv[i]) != TAU_OK || gv[i].m == INT32_MIN)) {
+            return TAU_ERR_RANGE;
+        }
+    }
+    const tau_gain_t kp = cfg->kp, kd = cfg->kd, k0 = cfg->k0;
+    int S0 = TAU_PID_TDF_SHIFT_MAX;
+    if (kp.m != 0 && kp.s < S0) {
+        S0 = kp.s;
+    }
+    if (k0.m != 0 && k0.s < S0) {
+        S0 = k0.s;
+    }
+    int S = S0;
+    int32_t m_p = 0, m_d = 0, m_0 = 0;
+    uint32_t dsh = 0;
+    for (; S >= TAU_GAIN_ACC_SHIFT_MIN; S--) {
+        int64_t a_p = (kp.m == 0) ? 0 : tau_i64_shr_round(kp.m, (unsigned)(kp.s - S));
+        int64_t a_0 = (k0.m == 0) ? 0 : tau_i64_shr_round(k0.m, (unsigned)(k0.s - S));
+        int64_t a_d = 0;
+        dsh = 0;
+        if (kd.m != 0) {
+            if (kd.s <= S) {
+                a_d = kd.m;
+                dsh = (uint32_t)(S - kd.s);
+            } else {
+                a_d = tau_i64_shr_round(kd.m, (unsigned)(kd.s - S));
+            }
+        }
+        int64_t a_pk = a_p + a_0;
+        uint64_t sum = (uint64_t)(a_pk < 0 ? -a_pk : a_pk) + (uint64_t)(a_d < 0 ? -a_d : a_d) +
+                       (uint64_t)(a_0 < 0 ? -a_0 : a_0);
+        if (sum < TAU_PID_TDF_MANT_SUM_MAX) {
+            if ((kp.m != 0 && a_p < TAU_CTL_MANT_MIN && a_p > -TAU_CTL_MANT_MIN) ||
+                (k0.m != 0 && a_0 < TAU_CTL_MANT_MIN && a_0 > -TAU_CTL_MANT_MIN) ||
+                (kd.m != 0 && a_d < TAU_CTL_MANT_MIN && a_d > -TAU_CTL_MANT_MIN)) {
+                return TAU_ERR_RANGE; /* fewer than 24 significant bits on the grid */
+            }
+            m_p = (int32_t)-a_pk;
+            m_d = (int32_t)-a_d;
+            m_0 = (int32_t)a_0;
+            break;
+        }
+    }
+    if (S < TAU_GAIN_ACC_SHIFT_MIN || dsh > TAU_PID_TDF_DSHIFT_MAX) {
+        return TAU_ERR_RANGE;
+    }
+    /* ki: normalise exactly, then place its shift 2..32 above the grid (see the header). */
+    int32_t pk = 0;
+    uint32_t m_i = 0;
+    int64_t isum_lim = (int64_t)1 << 62;
+    if (cfg->ki.m != 0) {
+        int64_t m = cfg->ki.m < 0 ? -(int64_t)cfg->ki.m : cfg->ki.m; /* |ki| */
+        int si = cfg->ki.s;
+        while (m < ((int64_t)1 << 30) && si < 94) {
+            m <<= 1;
+            si++;
+        }
+        int di = si - S;
+        if (di < 2) {
+            m = tau_i64_shr_round(m, (unsigned)(2 - di)); /* >= 2^28: 29+ bits */
+            di = 2;
+        }
+        if (di > 32) {
+            return TAU_ERR_RANGE; /* ki below 2^-(s+2): beyond the integrator's resolution */
+        }
+        int k = 32 - di; /* 0..30 */
+        pk = (cfg->ki.m > 0) ? -((int32_t)1 << k) : ((int32_t)1 << k); /* the law is −ki·Σα */
+        m_i = (uint32_t)m;
+        /* |ki·Σα| <= 2 output full scales: |isum| <= 2^(32+S)·2^32 / m_i (< 2^62). */
+        uint64_t q = ((uint64_t)1 << 62) / m_i;
+        isum_lim = (q > (((uint64_t)1 << 62) >> (S + 2))) ? ((int64_t)1 << 62)
+                                                          : (int64_t)(q << (S + 2));
+    }
+    tau_ctl_narrow_t nw;
+    tau_ctl_narrow_setup(&nw, (uint32_t)S, cfg->u_min, cfg->u_max);
+    c->acc0_nb = nw.acc0;
+    c->span = nw.span;
+    c->t_base = nw.t_base;
+    c->t_lo = nw.t_lo;
+    c->mul = nw.mul;
+    c->sh = nw.sh;
+    c->base = nw.base;
+    c->m_p = m_p;
+    c->m_d = m_d;
+    c->m_0 = m_0;
+    c->pk = pk;
+    c->m_i = m_i;
+    c->isum_lim = isum_lim;
+    c->ihi = (int32_t)(isum_lim >> 32);
+    c->dsh = dsh;
+    c->d_beta = cfg->d_beta;
+    c->kb = cfg->kb;
+    c->u_min = cfg->u_min;
+    c->u_max = cfg->u_max;
+    c->s = (uint32_t)S;
+    c->aw = cfg->aw;
+    c->bias_lim = (int64_t)1 << (32 + S); /* ±2 output full scales */
+    c->cfg = cfg;
+    return TAU_OK;
+}
+
+static void clear_dynamic(tau_pid_tdf_t *c)
+{
+    c->bias = 0;
+    c->acc0 = c->acc0_nb;
+    c->isum = 0;
+    c->dfilt = 0;
+    c->df = 0;
+    c->y_prev = 0;
+    c->u_last = 0;
+    c->status = 0;
+    c->pending = PEND_FIRST;
+}
+
+tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32_t *buf,
+                           uint32_t capacity)
+{
+    if (c == NULL || cfg == NULL || buf == NULL) {
+        return TAU_ERR_NULL;
+    }
+    tau_pid_tdf_t tmp;
+    tau_err_t err = tau_delay_init(&tmp.delay, buf, capacity, cfg->delay, 0);
+    if (err != TAU_OK) {
+        return err;
+    }
+    err = derive(&tmp, cfg);
+    if (err != TAU_OK) {
+        return err;
+    }
+    clear_dynamic(&tmp);
+    *c = tmp;
+    return TAU_OK;
+}
+
+void tau_pid_tdf_reset(tau_pid_tdf_t *c)
+{
+    tau_delay_reset(&c->delay, 0);
+    clear_dynamic(c);
+}
+
+/* α·m_p + df·m_d + αd·m_0 with the state's mantissas (accumulator units). */
+static int64_t main_terms(const tau_pid_tdf_t *c, int32_t alpha, int32_t df, int32_t alpha_d)
+{
+    return (int64_t)alpha * c->m_p + (int64_t)df * c->m_d + (int64_t)alpha_d * c->m_0;
+}
+
+tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
+{
+    if (c == NULL || cfg == NULL) {
+        return TAU_ERR_NULL;
+    }
+    if (cfg->delay != c->delay.delay) {
+        return TAU_ERR_CONFIG;
+    }
+    tau_pid_tdf_t tmp = *c;
+    tau_err_t err = derive(&tmp, cfg);
+    if (err != TAU_OK) {
+        return err;
+    }
+    if ((c->pending & PEND_FIRST) == 0u) {
+        /* Re-express the derivative state on the new pre-scale, then choose the bias so that
+         * the new law gives the last output on the last inputs, with the integral folded in. */
+        int dk = (int)tmp.dsh - (int)c->dsh;
+        tmp.df = (int32_t)scale_pow2(c->df, dk, INT32_MAX);
+        tmp.dfilt = scale_pow2(c->dfilt, dk, (int64_t)INT32_MAX << 31);
+        int32_t alpha = tau_delay_tap(&c->delay, 0u);
+        int32_t alpha_d = tau_delay_read(&c->delay);
+        int64_t target = (int64_t)c->u_last * ((int64_t)1 << tmp.s);
+        int64_t bias = target - main_terms(&tmp, alpha, tmp.df, alpha_d);
+        if (bias > tmp.bias_lim || bias < -tmp.bias_lim) {
+            bias = (bias > 0) ? tmp.bias_lim : -tmp.bias_lim;
+            tmp.pending |= TAU_STATUS_SAT_INT;
+        }
+        tmp.bias = bias;
+        tmp.isum = 0;
+        tmp.pending |= TAU_PID_TDF_STATUS_BUMPLESS;
+    }
+    tmp.acc0 = tmp.acc0_nb + tmp.bias;
+    *c = tmp;
+    return TAU_OK;
+}
+
+/* acc + ki·Σα in accumulator units: adds the high 64 bits of the 96-bit isum·m_i (floor). */
+static inline int64_t add_integral(int64_t acc, int64_t isum, uint32_t m_i)
+{
+    uint32_t lo = (uint32_t)(uint64_t)isum;
+    int32_t hi = (int32_t)(isum >> 32);
+    acc += (int64_t)(((uint64_t)lo * m_i) >> 32); /* UMULL */
+    acc += (int64_t)hi * (int32_t)m_i;             /* SMLAL; m_i < 2^31 */
+    return acc;
+}
+
+/* Integrator bound (rare): clamp isum to ±isum_lim. */
+static __attribute__((noinline)) int64_t isum_clamp(const tau_pid_tdf_t *c, int64_t isum)
+{
+    if (isum > c->isum_lim) {
+        return c->isum_lim;
+    }
+    if (isum < -c->isum_lim) {
+        return -c->isum_lim;
+    }
+    return isum;
+}
+
+/* True when the new isum's high word is beyond the bound (cheap test; exact clamp follows). */
+static inline bool isum_out(int64_t isum, int32_t ihi)
+{
+    return (uint32_t)((int32_t)(isum >> 32) + ihi) > 2u * (uint32_t)ihi;
+}
+
+/* The output is outside [u_min, u_max]: clamp, and apply the anti-windup. Returns the clamped
+ * output in the low word and the status bits raised in the high word. */
+static __attribute__((noinline)) uint64_t saturated(tau_pid_tdf_t *c, int64_t acc, int32_t alpha)
+{
+    uint32_t st = TAU_STATUS_SAT_OUT;
+    bool below = tau_ctl_below(acc, c->t_base, c->t_lo);
+    int32_t u = below ? c->u_min : c->u_max;
+    int64_t inc = (int64_t)alpha * c->pk; /* sign of the integral term's change */
+    int64_t isum = c->isum;
+    if (c->aw == TAU_PID_TDF_AW_CONDITIONAL) {
+        if ((below && inc < 0) || (!below && inc > 0)) {
+            st |= TAU_STATUS_SAT_INT; /* would drive u* further out: hold the integral */
+        } else {
+            isum += inc;
+        }
+    } else {
+        isum += inc;
+        /* bias += kb·(u − u*), in accumulator units: u*·2^s = acc_true − 2^(s−1). */
+        int64_t acc_true = acc + c->t_base;
+        int64_t e = (int64_t)u * ((int64_t)1 << c->s) - acc_true + ((int64_t)1 << (c->s - 1u));
+        int64_t bias = c->bias + mul_i64_u32_shr(e, (uint32_t)c->kb, 31u);
+        if (bias > c->bias_lim || bias < -c->bias_lim) {
+            bias = (bias > 0) ? c->bias_lim : -c->bias_lim;
+        }
+        if (e != 0) {
+            st |= TAU_STATUS_SAT_INT;
+        }
+        c->bias = bias;
+        c->acc0 = c->acc0_nb + bias;
+    }
+    if (isum_out(isum, c->ihi)) {
+        int64_t cl = isum_clamp(c, isum);
+        if (cl != isum) {
+            st |= TAU_STATUS_SAT_INT;
+        }
+        isum = cl;
+    }
+    c->isum = isum;
+    return ((uint64_t)st << 32) | (uint32_t)u;
+}
+
+/* First step after init/reset: no previous measurement, so d = 0. */
+static __attribute__((noinline)) void first_step(tau_pid_tdf_t *c, tau_q31_t y)
+{
+    c->y_prev = y;
+    c->pending &= ~PEND_FIRST;
+}
+
+tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    uint32_t st = c->pending;
+    if (st != 0u) {
+        if (st & PEND_FIRST) {
+            first_step(c, y);
+        }
+        c->pending = 0;
+        st &= ~PEND_FIRST;
+    }
+    uint32_t qf = 0;
+    TAU_CTL_Q_CLEAR();
+    int32_t alpha = TAU_CTL_QSUB(y, r, qf);
+    int32_t d = TAU_CTL_QSUB(y, c->y_prev, qf);
+    c->y_prev = y;
+    /* Pre-scale d by 2^dsh (kd keeps its own bits), saturating. */
+    uint32_t dsh = c->dsh;
+    int32_t dl = (int32_t)((uint32_t)d << dsh);
+    if ((dl >> dsh) != d) {
+        dl = (d < 0) ? INT32_MIN : INT32_MAX;
+        st |= TAU_STATUS_SAT_ACC;
+    }
+    int32_t df = dl;
+    if (c->d_beta != TAU_Q31_MAX) {
+        /* df += β·(d − df), state kept in Q31.31 so there is no dead band. */
+        int64_t f = c->dfilt + (int64_t)TAU_CTL_QSUB(dl, c->df, qf) * c->d_beta;
+        c->dfilt = f;
+        df = tau_sat_q31((f + ((int64_t)1 << 30)) >> 31);
+        c->df = df;
+    }
+    TAU_CTL_Q_READ(qf);
+    st |= qf << 1; /* TAU_STATUS_SAT_ACC */
+    int32_t alpha_d = tau_ctl_delay_step(&c->delay, alpha, &st);
+    /* Exact: |acc| < 1.6·2^62 (mantissa sum < 2^31, |integral|, |bias| <= 2^(32+s), s <= 28). */
+    int64_t isum = c->isum;
+    int64_t acc = c->acc0 + (int64_t)alpha * c->m_p + (int64_t)df * c->m_d +
+                  (int64_t)alpha_d * c->m_0;
+    acc = add_integral(acc, isum, c->m_i);
+    int32_t u;
+    if (tau_ctl_in_range(acc, c->span)) {
+        u = tau_ctl_shift(acc, c->mul, c->sh, c->base);
+        isum += (int64_t)alpha * c->pk; /* forward Euler: I[n+1] = I[n] − ki·α[n] */
+        if (isum_out(isum, c->ihi)) {
+            int64_t cl = isum_clamp(c, isum);
+            if (cl != isum) {
+                st |= TAU_STATUS_SAT_INT;
+            }
+            isum = cl;
+        }
+        c->isum = isum;
+    } else {
+        uint64_t rs = saturated(c, acc, alpha);
+        u = (int32_t)(uint32_t)rs;
+        st |= (uint32_t)(rs >> 32);
+    }
+    c->u_last = u;
+    c->status = st;
+    return u;
+}

@@ -42,8 +42,9 @@
 #define TAU_PD_MANT_SUM_MAX ((uint32_t)3u << 29) /* |kp.m| + |kd.m| at the common shift */
 
 /* Maximum error of tau_pd_tanh() against tanh() in double over the whole input range, in Q31
- * LSB (2^-31); measured and asserted by tests/firmware/test_tau_pd.c. */
-#define TAU_PD_TANH_MAX_ERR_LSB 2
+ * LSB (2^-31): 0.5 (knot rounding) + 0.003 (interpolation) + 0.5 (final rounding), and 0.84 for
+ * |a| >= 12 where the result is INT32_MAX; measured 1.02 by tests/firmware/test_tau_pd.c. */
+#define TAU_PD_TANH_MAX_ERR_LSB 1.1
 
 typedef struct {
     tau_gain_t kp;  /* position gain [output per position unit], see Scaling */
@@ -99,13 +100,15 @@ tau_err_t tau_pd_set_cfg(tau_pd_t *c, const tau_pd_cfg_t *cfg);
 tau_q31_t tau_pd_step(tau_pd_t *c, tau_q31_t x, tau_q31_t v);
 
 /* Max |u − u_ref| in LSB of the tanh path against double arithmetic on the same quantized
- * gains (asserted by the tests). The clamp path is within 1 LSB (0.5 LSB rounding). */
-#define TAU_PD_STEP_TANH_MAX_ERR_LSB 4
+ * gains: Q·(tanh error 1.1) + argument rounding and reciprocal (<= 0.73·sech² term) + the final
+ * product's rounding (0.5); measured 1.85 (Q = 1). The clamp path is within 0.5 LSB. */
+#define TAU_PD_STEP_TANH_MAX_ERR_LSB 2.5
 
 /* tanh(a) for a 64-bit Q31 argument a (value = a / 2^31, any int64), returned in Q31:
- * odd, monotone non-decreasing, |result| <= INT32_MAX, |error| <= TAU_PD_TANH_MAX_ERR_LSB against
- * tanh in double. Cubic Hermite interpolation on a table of tanh at knots 1/64 apart over
- * [0, 12); |a| >= 12 returns ±INT32_MAX (1 − tanh(12) < 2^-33). No libm, no division. */
+ * odd, |result| <= INT32_MAX, |error| <= TAU_PD_TANH_MAX_ERR_LSB against tanh in double.
+ * Quintic Hermite interpolation on a table of tanh at knots 1/32 apart over [0, 12) (386 words),
+ * with the derivatives taken from the knot values; |a| >= 12 returns ±INT32_MAX
+ * (1 − tanh(12) < 2^-32). No libm, no division. */
 tau_q31_t tau_pd_tanh(int64_t a);
 
 #endif /* TAU_PD_H */

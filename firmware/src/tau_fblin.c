@@ -1,25 +1,52 @@
 /* tau_fblin.c — feedback linearisation of the flexible-joint arm (see tau_fblin.h). */
 #include "tau/tau_fblin.h"
 
+#include <stdbool.h>
 #include <stddef.h>
 
 #include "tau/tau_trig.h"
+
+/* One accumulation group: every gain has the same shift s in [1, TAU_FBLIN_SHIFT_MAX] and the
+ * mantissa magnitudes sum to at most TAU_FBLIN_MANT_SUM_MAX, so that the sum of products with
+ * Q31 factors stays within 2^62 and the rounding constant cannot overflow it. */
+static tau_err_t check_group(const tau_gain_t *g, unsigned n)
+{
+    int8_t s = g[0].s;
+    if (s < 1 || s > TAU_FBLIN_SHIFT_MAX) {
+        return TAU_ERR_RANGE;
+    }
+    uint64_t sum = 0;
+    for (unsigned i = 0; i < n; i++) {
+        if (g[i].s != s) {
+            return TAU_ERR_CONFIG;
+        }
+        sum += (g[i].m < 0) ? (uint64_t)(-(int64_t)g[i].m) : (uint64_t)g[i].m;
+    }
+    return (sum <= TAU_FBLIN_MANT_SUM_MAX) ? TAU_OK : TAU_ERR_RANGE;
+}
 
 tau_err_t tau_fblin_cfg_check(const tau_fblin_cfg_t *cfg)
 {
     if (cfg == NULL) {
         return TAU_ERR_NULL;
     }
-    /* The angle gain is used on |x| <= 2^32 with a plain (wrapping) shift: any valid shift. */
-    if (tau_gain_check(cfg->ang) != TAU_OK) {
+    /* The angle gain multiplies x1 and x3 (two products < 2^62) and wraps: shift in [1, 32]. */
+    if (cfg->ang.s < 1 || cfg->ang.s > TAU_FBLIN_SHIFT_MAX) {
         return TAU_ERR_RANGE;
     }
-    const tau_gain_t acc[] = {cfg->z3_x3, cfg->z3_s, cfg->z4_x4, cfg->z4_cw, cfg->v_u, cfg->v_x2,
-                              cfg->v_x3,  cfg->v_sw2, cfg->v_s, cfg->v_sc, cfg->v_x3c};
-    for (size_t i = 0; i < sizeof acc / sizeof acc[0]; i++) {
-        if (tau_gain_check_acc(acc[i]) != TAU_OK) {
-            return TAU_ERR_RANGE;
-        }
+    const tau_gain_t z3[] = {cfg->z3_x3, cfg->z3_s};
+    const tau_gain_t z4[] = {cfg->z4_x4, cfg->z4_cw};
+    const tau_gain_t v[] = {cfg->v_u, cfg->v_x2, cfg->v_x3, cfg->v_sw2,
+                            cfg->v_s, cfg->v_sc, cfg->v_x3c};
+    tau_err_t e = check_group(z3, 2);
+    if (e == TAU_OK) {
+        e = check_group(z4, 2);
+    }
+    if (e == TAU_OK) {
+        e = check_group(v, 7);
+    }
+    if (e != TAU_OK) {
+        return e;
     }
     if (cfg->v_max <= 0) {
         return TAU_ERR_RANGE;
@@ -55,42 +82,102 @@ void tau_fblin_reset(tau_fblin_t *f)
     f->status = 0;
 }
 
-/* Saturate a 64-bit sum to Q31, ORing TAU_STATUS_SAT_ACC and `bit` when it clamps. */
-static inline tau_q31_t sat_bits(int64_t x, uint32_t *status, uint32_t bit)
+/* The step path below is written for the Cortex-M4 instruction count (issue 3 target: fblin + pr
+ * <= 250 instructions): 32-bit operations wherever the range allows, one 64-bit
+ * multiply-accumulate per term, and a narrowing that needs only 32-bit shifts. */
+
+/* a + b saturated to Q31; ORs TAU_STATUS_SAT_ACC | bit into *st when it clamps. */
+static inline int32_t add_sat(int32_t a, int32_t b, uint32_t *st, uint32_t bit)
 {
-    if (x > INT32_MAX) {
-        *status |= TAU_STATUS_SAT_ACC | bit;
-        return INT32_MAX;
+    uint32_t r = (uint32_t)a + (uint32_t)b;
+    if ((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) {
+        *st |= TAU_STATUS_SAT_ACC | bit;
+        return (a < 0) ? INT32_MIN : INT32_MAX;
     }
-    if (x < INT32_MIN) {
-        *status |= TAU_STATUS_SAT_ACC | bit;
-        return INT32_MIN;
+    return (int32_t)r;
+}
+
+/* 32 x 32 -> 64 signed multiply (-accumulate). Plain C everywhere; on Thumb-2 with GCC/Clang the
+ * single instruction is spelled out, because GCC otherwise widens an operand it has seen in a
+ * 64-bit expression and emits a 64 x 64 multiply (3 instructions plus the sign extensions).
+ * Both forms compute the same exact product, so results are bit-identical. */
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_ARCH_7EM__)
+static inline int64_t mul64(int32_t a, int32_t b)
+{
+    uint32_t lo;
+    int32_t hi;
+    __asm__("smull %0, %1, %2, %3" : "=&r"(lo), "=&r"(hi) : "r"(a), "r"(b));
+    return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
+}
+static inline int64_t mac64(int64_t acc, int32_t a, int32_t b)
+{
+    uint32_t lo = (uint32_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
+    return (int64_t)(((uint64_t)hi << 32) | lo);
+}
+#else
+static inline int64_t mul64(int32_t a, int32_t b)
+{
+    return (int64_t)a * b;
+}
+static inline int64_t mac64(int64_t acc, int32_t a, int32_t b)
+{
+    return acc + (int64_t)a * b;
+}
+#endif
+
+/* round(a * b / 2^32), half up: the product of two Q31 values as Q30 (of a Q31 and a Q30 as
+ * Q29). SMMULR on ARMv7E-M; the portable form computes the same value. Cannot overflow. */
+static inline int32_t mulhi(int32_t a, int32_t b)
+{
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_ARCH_7EM__)
+    int32_t r;
+    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+#else
+    return (int32_t)(((int64_t)a * b + ((int64_t)1 << 31)) >> 32);
+#endif
+}
+
+/* round(acc * 2^-s) half up for s in [1, 32], saturated to Q31 (ORs TAU_STATUS_SAT_ACC | bit).
+ * |acc| <= 2^62. With a = acc + 2^(s-1) = hi:lo, the result fits iff a >> (s + 31), which is
+ * hi >> (s - 1), is 0 or -1; it is then (lo >> s) | (hi << (32 - s)): no 64-bit shifts. */
+static inline int32_t narrow(int64_t acc, unsigned s, uint32_t *st, uint32_t bit)
+{
+    int64_t a = acc + (int64_t)(1u << (s - 1u));
+    int32_t hi = (int32_t)(a >> 32);
+    uint32_t lo = (uint32_t)a;
+    if ((uint32_t)(hi >> (s - 1u)) + 1u > 1u) {
+        *st |= TAU_STATUS_SAT_ACC | bit;
+        return (hi < 0) ? INT32_MIN : INT32_MAX;
     }
-    return (tau_q31_t)x;
+    return (int32_t)(((lo >> (s - 1u)) >> 1) | ((uint32_t)hi << (32u - s)));
 }
 
 void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
 {
     const tau_fblin_cfg_t *k = f->cfg;
     uint32_t st = 0;
+    const int32_t x1 = x[0], x2 = x[1], x3 = x[2], x4 = x[3];
 
-    /* phi = x1 + x3 and w = x2 + x4 are exact in 64 bits; the angle uses the exact phi, so a
-     * saturated z1 does not corrupt sin/cos. */
-    int64_t phi = (int64_t)x[0] + x[2];
-    int64_t w64 = (int64_t)x[1] + x[3];
-    tau_q31_t z1 = sat_bits(phi, &st, TAU_FBLIN_STATUS_Z1);
-    tau_q31_t z2 = sat_bits(w64, &st, TAU_FBLIN_STATUS_Z2);
+    tau_q31_t z1 = add_sat(x1, x3, &st, TAU_FBLIN_STATUS_Z1);
+    tau_q31_t z2 = add_sat(x2, x4, &st, TAU_FBLIN_STATUS_Z2);
 
+    /* angle of phi = x1 + x3 from the exact sum (a saturated z1 does not corrupt sin/cos):
+     * round((x1 + x3) * ang) keeping only the low 32 bits, i.e. modulo one turn */
+    unsigned sa = (unsigned)(uint8_t)k->ang.s;
+    int64_t pa = mac64(mac64((int64_t)(1u << (sa - 1u)), x1, k->ang.m), x3, k->ang.m);
+    uint32_t ang = ((((uint32_t)pa) >> (sa - 1u)) >> 1) | ((uint32_t)(pa >> 32) << (32u - sa));
     tau_q31_t s, c;
-    tau_trig_sincos(tau_trig_angle_from(phi, k->ang), &s, &c);
+    tau_trig_sincos((tau_q31_t)ang, &s, &c);
 
     /* z3 = c x3 - k4 sin(phi)  [Z3] */
-    tau_q31_t z3 = sat_bits(tau_gain_term(k->z3_x3, x[2]) + tau_gain_term(k->z3_s, s), &st,
-                            TAU_FBLIN_STATUS_Z3);
-    /* z4 = c x4 - k4 cos(phi) w  [Z4]; |cos| <= 1 so cos * w cannot overflow Q31 of W */
-    tau_q31_t cw = tau_q31_mul(c, z2);
-    tau_q31_t z4 = sat_bits(tau_gain_term(k->z4_x4, x[3]) + tau_gain_term(k->z4_cw, cw), &st,
-                            TAU_FBLIN_STATUS_Z4);
+    int64_t a3 = mac64(mul64(x3, k->z3_x3.m), s, k->z3_s.m);
+    tau_q31_t z3 = narrow(a3, (unsigned)(uint8_t)k->z3_x3.s, &st, TAU_FBLIN_STATUS_Z3);
+    /* z4 = c x4 - k4 cos(phi) w  [Z4]; cos * w is taken in Q30 (of W), its gain is doubled */
+    int64_t a4 = mac64(mul64(x4, k->z4_x4.m), mulhi(c, z2), k->z4_cw.m);
+    tau_q31_t z4 = narrow(a4, (unsigned)(uint8_t)k->z4_x4.s, &st, TAU_FBLIN_STATUS_Z4);
 
     f->z[0] = z1;
     f->z[1] = z2;
@@ -98,9 +185,9 @@ void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
     f->z[3] = z4;
     f->sin_phi = s;
     f->cos_phi = c;
-    f->x2 = x[1];
-    f->x3 = x[2];
-    f->w2 = tau_q31_mul(z2, z2); /* Q31 of W^2, in [0, 1] (1 saturates to 1 - 2^-31) */
+    f->x2 = x2;
+    f->x3 = x3;
+    f->w2 = mulhi(z2, z2); /* Q30 of W^2, in [0, 1] */
     f->status = st;
     if (z != NULL) {
         z[0] = z1;
@@ -114,32 +201,27 @@ tau_q31_t tau_fblin_output(tau_fblin_t *f, tau_q31_t u, tau_q31_t ff)
 {
     const tau_fblin_cfg_t *k = f->cfg;
     uint32_t st = f->status;
-    tau_q31_t s = f->sin_phi;
-    tau_q31_t c = f->cos_phi;
+    const int32_t s = f->sin_phi, c = f->cos_phi, x3 = f->x3;
 
-    /* V = (u + ff - Lf4) / b with 1/b folded into every coefficient; 7 terms of <= 2^57 each,
-     * summed exactly in 64 bits. */
-    tau_q31_t uf = tau_sat_q31_flag((int64_t)u + ff, &st);
-    int64_t acc = tau_gain_term(k->v_u, uf);
-    acc += tau_gain_term(k->v_x2, f->x2);
-    acc += tau_gain_term(k->v_x3, f->x3);
-    acc += tau_gain_term(k->v_sw2, tau_q31_mul(s, f->w2));
-    acc += tau_gain_term(k->v_s, s);
-    acc += tau_gain_term(k->v_sc, tau_q31_mul(s, c));
-    acc += tau_gain_term(k->v_x3c, tau_q31_mul(f->x3, c));
-
-    tau_q31_t vmax = k->v_max;
-    tau_q31_t v;
-    if (acc > vmax) {
-        v = vmax;
+    /* V = (u + ff - Lf4) / b with 1/b folded into every coefficient: 7 products of Q31 factors
+     * (the three products taken as Q29/Q30, their gains scaled up by 4/2/2) with mantissas
+     * sharing one shift (sum of |m| <= 2^31, so |acc| <= 2^62), summed exactly, rounded once. */
+    int32_t uf = add_sat(u, ff, &st, 0);
+    int64_t acc = mul64(uf, k->v_u.m);
+    acc = mac64(acc, f->x2, k->v_x2.m);
+    acc = mac64(acc, x3, k->v_x3.m);
+    acc = mac64(acc, mulhi(s, f->w2), k->v_sw2.m); /* Q29 of W^2 */
+    acc = mac64(acc, s, k->v_s.m);
+    acc = mac64(acc, mulhi(s, c), k->v_sc.m);      /* Q30 */
+    acc = mac64(acc, mulhi(x3, c), k->v_x3c.m);    /* Q30 of P */
+    uint32_t sst = 0;
+    int32_t v = narrow(acc, (unsigned)(uint8_t)k->v_u.s, &sst, 0);
+    f->v_raw = v;
+    const int32_t vmax = k->v_max;
+    if (sst != 0 || v > vmax || v < -vmax) {
         st |= TAU_STATUS_SAT_OUT;
-    } else if (acc < -(int64_t)vmax) {
-        v = -vmax;
-        st |= TAU_STATUS_SAT_OUT;
-    } else {
-        v = (tau_q31_t)acc;
+        v = (v < 0) ? -vmax : vmax;
     }
-    f->v_raw = tau_sat_q31(acc);
     f->status = st;
     return v;
 }
@@ -149,21 +231,17 @@ tau_err_t tau_fblin_fs_check(const tau_fblin_fs_cfg_t *cfg)
     if (cfg == NULL) {
         return TAU_ERR_NULL;
     }
-    for (int i = 0; i < 4; i++) {
-        if (tau_gain_check_acc(cfg->beta[i]) != TAU_OK) {
-            return TAU_ERR_RANGE;
-        }
-    }
-    return TAU_OK;
+    return check_group(cfg->beta, 4);
 }
 
 tau_q31_t tau_fblin_fs_law(const tau_fblin_fs_cfg_t *cfg, const tau_q31_t e[4], uint32_t *status)
 {
-    int64_t acc = tau_gain_term(cfg->beta[0], e[0]);
-    acc += tau_gain_term(cfg->beta[1], e[1]);
-    acc += tau_gain_term(cfg->beta[2], e[2]);
-    acc += tau_gain_term(cfg->beta[3], e[3]);
-    return tau_sat_q31_flag(-acc, status);
+    int64_t acc = mul64(e[0], cfg->beta[0].m);
+    acc = mac64(acc, e[1], cfg->beta[1].m);
+    acc = mac64(acc, e[2], cfg->beta[2].m);
+    acc = mac64(acc, e[3], cfg->beta[3].m);
+    /* u = -acc, rounded half up once (negating first keeps the tie rule of the whole law) */
+    return narrow(-acc, (unsigned)(uint8_t)cfg->beta[0].s, status, 0);
 }
 
 /* ------------------------------------------------------------------ host/test design (double) */
@@ -204,6 +282,56 @@ void tau_fblin_scales_default(tau_fblin_scales_t *s)
 
 static const double PI = 3.14159265358979323846;
 
+/* Quantise n gains to mantissas sharing the largest shift s <= 32 with sum |m| <= 2^31 (the
+ * check_group rule): block scaling, every coefficient exact to 2^-(s+1) absolutely. */
+static tau_err_t quantise_group(const double *v, unsigned n, tau_gain_t *out)
+{
+    double sum = 0.0;
+    for (unsigned i = 0; i < n; i++) {
+        if (!(v[i] == v[i]) || v[i] > 1e30 || v[i] < -1e30) {
+            return TAU_ERR_RANGE;
+        }
+        sum += (v[i] < 0.0) ? -v[i] : v[i];
+    }
+    int s = TAU_FBLIN_SHIFT_MAX;
+    if (sum > 0.0) {
+        /* largest s with sum * 2^s <= 2^31 */
+        double lim = 2147483648.0;
+        s = 0;
+        double scaled = sum;
+        if (scaled > lim) {
+            return TAU_ERR_RANGE;
+        }
+        while (s < TAU_FBLIN_SHIFT_MAX && scaled * 2.0 <= lim) {
+            scaled *= 2.0;
+            s++;
+        }
+    }
+    for (; s >= 1; s--) {
+        double scale = 1.0;
+        for (int i = 0; i < s; i++) {
+            scale *= 2.0;
+        }
+        uint64_t msum = 0;
+        bool ok = true;
+        for (unsigned i = 0; i < n; i++) {
+            double m = v[i] * scale;
+            m = (m < 0.0) ? -(double)(int64_t)(-m + 0.5) : (double)(int64_t)(m + 0.5);
+            if (m > 2147483647.0 || m < -2147483647.0) {
+                ok = false;
+                break;
+            }
+            out[i].m = (int32_t)m;
+            out[i].s = (int8_t)s;
+            msum += (uint64_t)((m < 0.0) ? -m : m);
+        }
+        if (ok && msum <= TAU_FBLIN_MANT_SUM_MAX) {
+            return TAU_OK;
+        }
+    }
+    return TAU_ERR_RANGE;
+}
+
 tau_err_t tau_fblin_cfg_design(const tau_fblin_plant_t *p, const tau_fblin_scales_t *s,
                                double v_max, tau_fblin_cfg_t *cfg)
 {
@@ -222,22 +350,38 @@ tau_err_t tau_fblin_cfg_design(const tau_fblin_plant_t *p, const tau_fblin_scale
     double bu = b * s->out;
     const double P = s->pos, W = s->vel, k1 = p->k1, k3 = p->k3, k4 = p->k4;
     tau_fblin_cfg_t out;
-    const int sm = TAU_GAIN_ACC_SHIFT_MIN;
-    tau_err_t e = tau_gain_from_double(P / PI, 0, &out.ang);
-    e |= tau_gain_from_double(c * P / s->z3, sm, &out.z3_x3);
-    e |= tau_gain_from_double(-k4 / s->z3, sm, &out.z3_s);
-    e |= tau_gain_from_double(c * W / s->z4, sm, &out.z4_x4);
-    e |= tau_gain_from_double(-k4 * W / s->z4, sm, &out.z4_cw);
-    e |= tau_gain_from_double(s->u / bu, sm, &out.v_u);
-    e |= tau_gain_from_double(-c * k1 * W / bu, sm, &out.v_x2);
-    e |= tau_gain_from_double(c * k3 * P / bu, sm, &out.v_x3);
-    e |= tau_gain_from_double(-k4 * W * W / bu, sm, &out.v_sw2);
-    e |= tau_gain_from_double(k4 * c / bu, sm, &out.v_s);
-    e |= tau_gain_from_double(-k4 * k4 / bu, sm, &out.v_sc);
-    e |= tau_gain_from_double(k4 * c * P / bu, sm, &out.v_x3c);
+    const double ga = P / PI;
+    tau_err_t e = quantise_group(&ga, 1, &out.ang);
+    const double g3[2] = {c * P / s->z3, -k4 / s->z3};
+    /* product factors are held in Q30 (c w, s c, x3 c) and Q29 (s w^2): gains x2, x4 */
+    const double g4[2] = {c * W / s->z4, -2.0 * k4 * W / s->z4};
+    const double gv[7] = {s->u / bu,        -c * k1 * W / bu,      c * k3 * P / bu,
+                          -4.0 * k4 * W * W / bu, k4 * c / bu, -2.0 * k4 * k4 / bu,
+                          2.0 * k4 * c * P / bu};
+    tau_gain_t q3[2], q4[2], qv[7];
+    if (e == TAU_OK) {
+        e = quantise_group(g3, 2, q3);
+    }
+    if (e == TAU_OK) {
+        e = quantise_group(g4, 2, q4);
+    }
+    if (e == TAU_OK) {
+        e = quantise_group(gv, 7, qv);
+    }
     if (e != TAU_OK) {
         return TAU_ERR_RANGE;
     }
+    out.z3_x3 = q3[0];
+    out.z3_s = q3[1];
+    out.z4_x4 = q4[0];
+    out.z4_cw = q4[1];
+    out.v_u = qv[0];
+    out.v_x2 = qv[1];
+    out.v_x3 = qv[2];
+    out.v_sw2 = qv[3];
+    out.v_s = qv[4];
+    out.v_sc = qv[5];
+    out.v_x3c = qv[6];
     out.v_max = tau_q31_from_double(v_max / s->out);
     *cfg = out;
     return TAU_OK;
@@ -250,12 +394,13 @@ tau_err_t tau_fblin_fs_design(const double beta[4], const tau_fblin_scales_t *s,
         return TAU_ERR_NULL;
     }
     const double zs[4] = {s->pos, s->vel, s->z3, s->z4};
-    tau_fblin_fs_cfg_t out;
+    double g[4];
     for (int i = 0; i < 4; i++) {
-        if (tau_gain_from_double(beta[i] * zs[i] / s->u, TAU_GAIN_ACC_SHIFT_MIN, &out.beta[i]) !=
-            TAU_OK) {
-            return TAU_ERR_RANGE;
-        }
+        g[i] = beta[i] * zs[i] / s->u;
+    }
+    tau_fblin_fs_cfg_t out;
+    if (quantise_group(g, 4, out.beta) != TAU_OK) {
+        return TAU_ERR_RANGE;
     }
     *cfg = out;
     return TAU_OK;

@@ -7,25 +7,35 @@
  * Coefficients: minimax (Lawson-weighted least squares on 20000 Chebyshev nodes) of the odd
  * degree-9 and even degree-8 polynomials, fitted by the project in float64; truncation error
  * 0.004 LSB (sin) and 0.10 LSB (cos, including the constant term's 4.7e-11 deviation from 1).
- * Each is stored scaled by 2^k (k = 31, 34, 39, 45, 52 for sin; 32, 36, 42, 48 for cos) so that
- * it carries 30-31 significant bits; every Horner partial sum stays below 0.8 * 2^31 (checked
- * over u in [0, 1] when fitting), and each step shifts from one scale to the next. */
+ *
+ * Evaluation: u is held in Q30 (u = t^2 <= 1 fits, no saturation), and each coefficient is
+ * stored at the scale that makes every Horner step a rounded high-word product:
+ *   p_k = C_k + round(u30 * p_{k+1} / 2^32)      (one SMMULR and one add on Cortex-M4),
+ * i.e. each scale is 2 bits below the next one: S0..S4 at 2^31, 2^33, 2^35, 2^37, 2^39 and
+ * C1..C4 at 2^32, 2^34, 2^36, 2^38. Absolute rounding errors are 2^-(k+1) at scale 2^k, so all
+ * but the last steps contribute far below one LSB. The two final products (t * P for sin,
+ * u * Q for cos) are full 64-bit products rounded half up at the Q31 output. */
 #define S0 ((int32_t)1686629713)  /*  7.85398163e-01 * 2^31 (pi/4) */
-#define S1 ((int32_t)-1387197330) /* -8.07455118e-02 * 2^34 */
-#define S2 ((int32_t)1369107744)  /*  2.49039248e-03 * 2^39 */
-#define S3 ((int32_t)-1286742367) /* -3.65714177e-05 * 2^45 */
-#define S4 ((int32_t)1389646084)  /*  3.08563416e-07 * 2^52 */
+#define S1 ((int32_t)-693598665)  /* -8.07455118e-02 * 2^33 */
+#define S2 ((int32_t)85569234)    /*  2.49039248e-03 * 2^35 */
+#define S3 ((int32_t)-5026337)    /* -3.65714177e-05 * 2^37 */
+#define S4 ((int32_t)169635)      /*  3.08563416e-07 * 2^39 */
 #define C1 ((int32_t)-1324675869) /* -3.08425135e-01 * 2^32 */
-#define C2 ((int32_t)1089500935)  /*  1.58543252e-02 * 2^36 */
-#define C3 ((int32_t)-1433493186) /* -3.25938614e-04 * 2^42 */
-#define C4 ((int32_t)993553565)   /*  3.52981134e-06 * 2^48 */
+#define C2 ((int32_t)272375234)   /*  1.58543252e-02 * 2^34 */
+#define C3 ((int32_t)-22398331)   /* -3.25938614e-04 * 2^36 */
+#define C4 ((int32_t)970267)      /*  3.52981134e-06 * 2^38 */
 
-/* round(a * b * 2^-n) for products that the callers keep in range (no saturation needed:
- * |a|, |b| <= 2^31 and the result fits by construction of the coefficient scaling). */
-static inline int32_t mul_shr(int32_t a, int32_t b, unsigned n)
+/* round(a * b / 2^32), ties toward +infinity. SMMULR on ARMv7E-M (one instruction); the
+ * portable form computes the same value, so results are bit-identical on every target. */
+static inline int32_t mulhi_r(int32_t a, int32_t b)
 {
-    int64_t p = (int64_t)a * b;
-    return (int32_t)((p + ((int64_t)1 << (n - 1))) >> n);
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_ARCH_7EM__)
+    int32_t r;
+    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+#else
+    return (int32_t)(((int64_t)a * b + ((int64_t)1 << 31)) >> 32);
+#endif
 }
 
 void tau_trig_sincos(tau_q31_t angle, tau_q31_t *sin_out, tau_q31_t *cos_out)
@@ -33,63 +43,47 @@ void tau_trig_sincos(tau_q31_t angle, tau_q31_t *sin_out, tau_q31_t *cos_out)
     /* Nearest quadrant q and the remainder r in [-2^29, 2^29) half-turns/2^31 = [-pi/4, pi/4). */
     uint32_t ua = (uint32_t)angle;
     uint32_t q = ((ua + 0x20000000u) >> 30) & 3u;
-    int32_t r = (int32_t)(ua - (q << 30));
-    int32_t t = (int32_t)((uint32_t)r << 2); /* Q31, t in [-1, 1) */
-    int32_t u = tau_q31_mul(t, t);           /* Q31 t^2; t = -1 saturates to 1 - 2^-31 */
+    int32_t t = (int32_t)((ua - (q << 30)) << 2); /* Q31, t in [-1, 1) */
+    int32_t u = mulhi_r(t, t);                   /* Q30, u = t^2 in [0, 1] */
 
-    /* sin: each Horner value keeps the scale of the coefficient it is added to. */
-    int32_t ps = mul_shr(u, S4, 38) + S3;  /* 2^45 */
-    ps = mul_shr(u, ps, 37) + S2;          /* 2^39 */
-    ps = mul_shr(u, ps, 36) + S1;          /* 2^34 */
-    ps = mul_shr(u, ps, 34) + S0;          /* 2^31 */
-    int32_t s = mul_shr(t, ps, 31);        /* Q31, |s| <= sin(pi/4) */
+    int32_t ps = S3 + mulhi_r(u, S4); /* 2^37 */
+    ps = S2 + mulhi_r(u, ps);         /* 2^35 */
+    ps = S1 + mulhi_r(u, ps);         /* 2^33 */
+    ps = S0 + mulhi_r(u, ps);         /* 2^31 */
+    int32_t sv = (int32_t)(((int64_t)t * ps + ((int64_t)1 << 30)) >> 31); /* |sv| <= sin(pi/4) */
 
-    int32_t pc = mul_shr(u, C4, 37) + C3;  /* 2^42 */
-    pc = mul_shr(u, pc, 37) + C2;          /* 2^36 */
-    pc = mul_shr(u, pc, 35) + C1;          /* 2^32 */
-    /* c = 1 + u * pc: in [cos(pi/4), 1]; 1 itself saturates to INT32_MAX. */
-    int64_t cw = ((int64_t)1 << 31) + (((int64_t)u * pc + ((int64_t)1 << 31)) >> 32);
-    int32_t c = tau_sat_q31(cw);
+    int32_t pc = C3 + mulhi_r(u, C4); /* 2^36 */
+    pc = C2 + mulhi_r(u, pc);         /* 2^34 */
+    pc = C1 + mulhi_r(u, pc);         /* 2^32 */
+    /* c = 1 + u * pc in [cos(pi/4), 1]: u * pc is at 2^62, so >> 31 gives Q31; 1 saturates */
+    int32_t d = (int32_t)(((int64_t)u * pc + ((int64_t)1 << 30)) >> 31); /* in [-0.31, 0] */
+    int32_t cv = (d == 0) ? INT32_MAX : (int32_t)(0x80000000u + (uint32_t)d);
 
-    /* Rotate by q quarter-turns; |s| < 1 and c > 0, so no negation overflows. */
-    int32_t so, co;
-    switch (q) {
-    case 0:
-        so = s;
-        co = c;
-        break;
-    case 1:
-        so = c;
-        co = -s;
-        break;
-    case 2:
-        so = -s;
-        co = -c;
-        break;
-    default:
-        so = -c;
-        co = s;
-        break;
+    /* Rotate by q quarter-turns; |sv| < 1 and cv > 0, so no negation overflows. */
+    int32_t so = sv, co = cv;
+    if (q & 1u) {
+        so = cv;
+        co = -sv;
     }
-    if (sin_out != 0) {
-        *sin_out = so;
+    if (q & 2u) {
+        so = -so;
+        co = -co;
     }
-    if (cos_out != 0) {
-        *cos_out = co;
-    }
+    *sin_out = so;
+    *cos_out = co;
 }
 
 tau_q31_t tau_trig_sin(tau_q31_t angle)
 {
-    tau_q31_t s;
-    tau_trig_sincos(angle, &s, 0);
+    tau_q31_t s, c;
+    tau_trig_sincos(angle, &s, &c);
     return s;
 }
 
 tau_q31_t tau_trig_cos(tau_q31_t angle)
 {
-    tau_q31_t c;
-    tau_trig_sincos(angle, 0, &c);
+    tau_q31_t s, c;
+    tau_trig_sincos(angle, &s, &c);
     return c;
 }
 

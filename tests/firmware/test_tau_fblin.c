@@ -12,6 +12,9 @@
 #include <stdlib.h>
 
 #include "tau/tau_fblin.h"
+#include "tau/tau_trig.h"
+
+static const double M_PI_ = 3.14159265358979323846;
 
 static const double TWO31 = 2147483648.0;
 
@@ -212,12 +215,45 @@ static void test_fblin_coords_and_output_match_float64_eqs_35_40(void **state)
     printf("# tau_fblin max error vs float64 (LSB): z1 %lld z2 %lld z3 %lld z4 %lld V %lld "
            "(%d unsaturated V cases, %d with a saturated z; bound %d)\n",
            (long long)max_z[0], (long long)max_z[1], (long long)max_z[2], (long long)max_z[3],
-           (long long)max_v, checked_v, n_sat, TAU_FBLIN_MAX_ERR_LSB);
+           (long long)max_v, checked_v, n_sat, TAU_FBLIN_V_MAX_ERR_LSB);
+    /* Analytic bound for V in this input domain, from the actual quantised coefficients:
+     * coefficient quantisation sum |m 2^-s f - G| * max|factor| (f = 1, or 1/4, 1/2, 1/2 for
+     * the factors held in Q29/Q30), the final rounding (0.5), each product's rounding (0.5 of its
+     * format) plus the propagated factor errors, times its gain; the sin/cos error is tau_trig's
+     * bound plus the angle's rounding and gain quantisation, times pi for the slope.
+     * G: the exact gains on Q31 factors, from Eqs. (38), (40). */
+    const tau_fblin_plant_t *p = &fx->plant;
+    double c = p->k2 - p->k3, bu = -c * p->d * sc->out, P = sc->pos, W = sc->vel;
+    const double G[7] = {sc->u / bu,  -c * p->k1 * W / bu, c * p->k3 * P / bu,
+                         -p->k4 * W * W / bu, p->k4 * c / bu, -p->k4 * p->k4 / bu,
+                         p->k4 * c * P / bu};
+    const double fscale[7] = {1, 1, 1, 0.25, 1, 0.5, 0.5};
+    const tau_gain_t *gq[7] = {&fx->cfg.v_u, &fx->cfg.v_x2, &fx->cfg.v_x3, &fx->cfg.v_sw2,
+                               &fx->cfg.v_s, &fx->cfg.v_sc, &fx->cfg.v_x3c};
+    const double X3 = 1.2 / 8.0 * TWO31;
+    const double Xmax[7] = {2.2e6 / sc->u * TWO31, TWO31, X3, TWO31, TWO31, TWO31 / 2, X3};
+    double gc[7];
+    double bound = 0.5;
+    for (int i = 0; i < 7; i++) {
+        gc[i] = fabs(tau_gain_to_double(*gq[i]));
+        bound += fabs(tau_gain_to_double(*gq[i]) * fscale[i] - G[i]) * Xmax[i];
+    }
+    double ang_err = 0.5 + fabs(tau_gain_to_double(fx->cfg.ang) - sc->pos / M_PI_) *
+                               (9.2 / sc->pos * TWO31);
+    double te = TAU_TRIG_MAX_ERR_LSB + M_PI_ * ang_err;
+    bound += gc[4] * te;                                    /* s */
+    bound += gc[3] * (0.5 + (te * 0.5 + 0.5 * 0.5));        /* s w2 in Q29: s, w2 errors */
+    bound += gc[5] * (0.5 + (te + te) * 0.5);               /* s c in Q30 */
+    bound += gc[6] * (0.5 + te * (X3 / TWO31) * 0.5);       /* x3 c in Q30 */
+    printf("# tau_fblin V: analytic bound %.1f LSB in this domain (stated %d)\n", bound,
+           TAU_FBLIN_V_MAX_ERR_LSB);
+    assert_true((double)max_v <= bound);
+    assert_true(bound <= TAU_FBLIN_V_MAX_ERR_LSB);
     assert_true(checked_v > 50000);
     assert_true(max_z[0] == 0 && max_z[1] == 0);
-    assert_true(max_z[2] <= TAU_FBLIN_MAX_ERR_LSB);
-    assert_true(max_z[3] <= TAU_FBLIN_MAX_ERR_LSB);
-    assert_true(max_v <= TAU_FBLIN_MAX_ERR_LSB);
+    assert_true(max_z[2] <= TAU_FBLIN_Z_MAX_ERR_LSB);
+    assert_true(max_z[3] <= TAU_FBLIN_Z_MAX_ERR_LSB);
+    assert_true(max_v <= TAU_FBLIN_V_MAX_ERR_LSB);
 }
 
 static void test_fblin_coordinate_overflow_saturates_with_status_bits(void **state)
@@ -267,15 +303,21 @@ static void test_fblin_rejects_invalid_configs(void **state)
     tau_fblin_t f;
     assert_int_equal(tau_fblin_init(&f, NULL), TAU_ERR_NULL);
     assert_int_equal(tau_fblin_init(NULL, &fx->cfg), TAU_ERR_NULL);
-    bad.v_x3.s = 4; /* below TAU_GAIN_ACC_SHIFT_MIN: terms could overflow the accumulator */
+    bad.v_x3.s++; /* one gain of the V group with its own shift */
+    assert_int_equal(tau_fblin_init(&f, &bad), TAU_ERR_CONFIG);
+    bad = fx->cfg;
+    bad.v_x2.m = INT32_MAX; /* the V group's mantissa sum above 2^31: could overflow */
     assert_int_equal(tau_fblin_init(&f, &bad), TAU_ERR_RANGE);
+    bad = fx->cfg;
+    bad.z3_x3.s = bad.z3_s.s = 0; /* a group shift of 0 has no rounding bit */
+    assert_int_equal(tau_fblin_cfg_check(&bad), TAU_ERR_RANGE);
     bad = fx->cfg;
     bad.v_max = 0;
     assert_int_equal(tau_fblin_cfg_check(&bad), TAU_ERR_RANGE);
     bad = fx->cfg;
     bad.ang.s = 63;
     assert_int_equal(tau_fblin_cfg_check(&bad), TAU_ERR_RANGE);
-    /* a scale so small that a coefficient exceeds an accumulator gain (>= 2^26) */
+    /* a scale so small that a group's gains sum beyond 2^30 */
     tau_fblin_scales_t sc = fx->sc;
     sc.out = 1e-6;
     tau_fblin_cfg_t cfg;
@@ -320,7 +362,7 @@ static void test_fblin_fs_law_matches_eq_65_with_eq_68_gains(void **state)
         }
     }
     printf("# tau_fblin_fs_law max error %lld LSB\n", (long long)max_e);
-    assert_true(max_e <= 2); /* 4 terms of <= 0.5 LSB each */
+    assert_true(max_e <= 2); /* one rounding + coefficient quantisation at s = 26 */
 }
 
 /* Closed loop on the nonlinear plant, Eqs. (30)–(31), integrated by RK4 (10 sub-steps) with the

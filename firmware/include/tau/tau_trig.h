@@ -7,15 +7,18 @@
  * (modular) arithmetic is exact and correct. This is the one place in the firmware where
  * wrap-around is intended rather than saturated.
  *
- * Results are Q31 in [-1, 1 - 2^-31]; +1 is returned as INT32_MAX.
+ * Results are Q31 in [-INT32_MAX, INT32_MAX] (+-1 is returned as +-INT32_MAX, never INT32_MIN,
+ * so a result can be multiplied by any Q31 without the (-1) * (-1) overflow).
  *
  * Accuracy: |result - round(2^31 * sin(raw * pi / 2^31))| <= TAU_TRIG_MAX_ERR_LSB for every raw
  * (same for cos). Verified exhaustively once over all 2^32 angles against double sin/cos (max
  * 1 LSB for both, 93 s on the development machine); tests/firmware/test_tau_trig.c re-checks
  * every 2^8-th angle, 2^20 random angles and the quadrant/octant edges on every run. Method: round the angle
  * to the nearest quadrant, evaluate minimax-fitted odd (degree 9) and even (degree 8) polynomials
- * on [-pi/4, pi/4] with Q31 Horner steps rounded half up, and rotate by the quadrant.
- * Cost: one call computes both; about 11 32x32->64 multiplies.
+ * on [-pi/4, pi/4] by Horner steps that are each one rounded high-word multiply (SMMULR on the
+ * M4, the same integer formula elsewhere) and one add, and rotate by the quadrant.
+ * Cost: one call computes both: 8 high-word multiplies, 3 full 32x32->64 products, ~50
+ * Cortex-M4 instructions.
  */
 #ifndef TAU_TRIG_H
 #define TAU_TRIG_H
@@ -30,7 +33,7 @@
 #define TAU_TRIG_ANGLE_PI_2 ((tau_q31_t)0x40000000) /* pi/2 */
 #define TAU_TRIG_ANGLE_PI_4 ((tau_q31_t)0x20000000) /* pi/4 */
 
-/* sin(angle) and cos(angle) together; either pointer may be NULL. */
+/* sin(angle) and cos(angle) together (both pointers required). */
 void tau_trig_sincos(tau_q31_t angle, tau_q31_t *sin_out, tau_q31_t *cos_out);
 
 /* sin(angle), Q31. */

@@ -23,10 +23,6 @@ BX_DIR := tools/bitexact
 M4_ARCH := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
 M4_CFLAGS := $(M4_ARCH) -std=c99 -O2 -g $(WARN) -ffunction-sections -fdata-sections -fno-common \
              -MMD -MP $(INCS) -I$(M4_PORT) $(EXTRA_M4_CFLAGS)
-# The application links the loop, the CAN handler and the controllers once all their sources
-# exist (during bring-up of the project the image is the clock/timer skeleton of main.c).
-M4_APP_MODULES := tau_loop tau_can tau_pd tau_pr tau_pid_tdf tau_receptance tau_vel tau_fblin tau_trig
-M4_APP_DEFS := -DTAU_M4_HAVE_LOOP=$(if $(filter-out $(BX_HAVE_MODS),$(M4_APP_MODULES)),0,1)
 M4_LDFLAGS := $(M4_ARCH) --specs=nano.specs -nostartfiles -Wl,--gc-sections -L$(M4_PORT)
 
 # The target image: every firmware/port/cortex-m4/*.c (startup, vectors, clocks, HAL, main).
@@ -71,11 +67,6 @@ $(M4_DIR)/tauctl-qemu.elf: $(call m4obj,$(M4_QEMU_SRCS)) $(M4_DIR)/libtau.a $(M4
 	  $(call m4obj,$(M4_QEMU_SRCS)) $(M4_DIR)/libtau.a -o $@
 
 -include $(patsubst %.o,%.d,$(call m4obj,$(FW_SRCS) $(M4_PORT_SRCS) $(M4_QEMU_SRCS)))
-$(M4_DIR)/obj/$(M4_PORT)/main.o: M4_CFLAGS += $(M4_APP_DEFS)
-$(M4_DIR)/obj/$(M4_PORT)/main.o: $(M4_DIR)/app-defs.stamp
-$(shell mkdir -p $(M4_DIR); echo '$(M4_APP_DEFS)' > $(M4_DIR)/app-defs.tmp; \
-  cmp -s $(M4_DIR)/app-defs.tmp $(M4_DIR)/app-defs.stamp || mv $(M4_DIR)/app-defs.tmp $(M4_DIR)/app-defs.stamp; \
-  rm -f $(M4_DIR)/app-defs.tmp)
 
 $(BUILD)/native/bitexact: $(call objs,native,$(BX_NATIVE_SRCS)) $(BUILD)/native/libtau.a
 	@$(if $(Q),echo "  LD [native] $@";)

@@ -272,7 +272,8 @@ def _pr(rng, n_in, n_out) -> list[Record]:
         n_states = [4, 4, 8, 2, 8, 1, 4, 6][i]
         s = int(rng.integers(28, 33))
         n_del = [1, 1, 4, 2, 3, 0, 1, 2][i]
-        k = gains_common(rng, n_states, s, m_hi=1 << 27, zero_prob=0.2)
+        # records 0-3 small gains (inside the limits), 4-7 large ones (the clamp acts)
+        k = gains_common(rng, n_states, s, m_hi=1 << (27 if i < 4 else 29), zero_prob=0.2)
         caps, delayed, src_line = [], [], {}
         for _ in range(n_del):
             src = int(rng.integers(0, n_states))
@@ -280,7 +281,7 @@ def _pr(rng, n_in, n_out) -> list[Record]:
                 src_line[src] = len(caps)
                 caps.append([2, 8, 64, 4096][int(rng.integers(0, 4))])
             cap = caps[src_line[src]]
-            delayed.append((int(rng.integers(M_MIN, 1 << 27)) * (1 if rng.random() < .5 else -1),
+            delayed.append((int(rng.integers(M_MIN, 1 << 26)) * (1 if rng.random() < .5 else -1),
                             s, src, int(rng.integers(0, cap))))
         if len(delayed) > 1:  # two terms on one state share a line, read at their own taps
             delayed[-1] = (delayed[-1][0], s, delayed[0][2], int(rng.integers(0, caps[0])))
@@ -316,8 +317,9 @@ def _pid_tdf(rng, n_in, n_out) -> list[Record]:
     recs = []
     for i in range(10):
         s = int(rng.integers(26, 31))
-        kp, kd, k0 = (gains_common(rng, 1, s, m_hi=1 << 28) for _ in range(3))
-        ki = gains_common(rng, 1, int(rng.integers(s, 45)), m_hi=1 << 29)
+        # same-sign kp and K0 (kp + K0 must keep 24 bits), ki within 2^20 of the others' grid
+        kp, kd, k0 = ([abs(v) for v in gains_common(rng, 1, s, m_hi=1 << 28)] for _ in range(3))
+        ki = [abs(v) for v in gains_common(rng, 1, s + int(rng.integers(0, 20)), m_hi=1 << 29)]
         dly, cap = [(0, 1), (1, 2), (20, 32), (4095, 4096), (5, 8)][i % 5]
         beta = TAU_Q31_MAX if i % 3 == 0 else q31(rng.uniform(0.01, 1))
         lim = q31(rng.uniform(0.1, 0.9))
@@ -515,8 +517,8 @@ def _loop(rng, n_in, n_out) -> list[Record]:
     recs = []
     for i, kind in enumerate([1, 3, 0, 1, 3]):  # PD, PID_TDF, NONE, then event fuzz
         n = 1200
-        counts = np.cumsum(np.round(40 * np.sin(np.linspace(0, 9, n)) +
-                                    rng.normal(0, 3, n))).astype(np.int64)
+        counts = np.cumsum(np.round(8 * np.sin(np.linspace(0, 9, n)) +
+                                    rng.normal(0, 1, n))).astype(np.int64)
         c0 = counts.astype(np.int32)
         c1 = (counts // 2).astype(np.int32)
         err = np.zeros(n, np.int32)

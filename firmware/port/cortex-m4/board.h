@@ -32,7 +32,7 @@ extern const uint8_t board_actuator_mode;
 /* Control loop: period, node, delay storage (two lines of BOARD_DELAY_CAPACITY samples: 4.1 s at 1 kHz). */
 #define BOARD_LOOP_PERIOD_US 1000u
 #define BOARD_CAN_NODE 1u
-#define BOARD_DELAY_CAPACITY 4096u
+#define BOARD_DELAY_CAPACITY 4096u /* per buffer; TAU_LOOP_N_DELAY buffers */
 
 /* Called by the TIM6 interrupt once per control period (main.c runs tau_loop_tick). */
 void board_control_tick(void);

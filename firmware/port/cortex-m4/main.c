@@ -13,10 +13,8 @@
 
 #include "board.h"
 #include "m4_core.h"
-#include "tau/tau_hal.h"
-
-#if TAU_M4_HAVE_LOOP
 #include "tau/tau_can.h"
+#include "tau/tau_hal.h"
 #include "tau/tau_loop.h"
 
 static tau_loop_t loop;
@@ -68,24 +66,3 @@ int main(void)
     }
 }
 
-#else
-/* Bring-up image while firmware/src/tau_loop.c does not exist yet (mk/cortex-m4.mk defines
- * TAU_M4_HAVE_LOOP when it does): clocks, peripherals and the period timer, no controller. */
-static volatile uint32_t ticks;
-
-void board_control_tick(void)
-{
-    ticks++;
-}
-
-int main(void)
-{
-    if (tau_hal_init() != TAU_OK || tau_hal_timer_start(BOARD_LOOP_PERIOD_US) != TAU_OK) {
-        tau_hal_fault_set(true);
-    }
-    for (;;) {
-        tau_hal_led_set((ticks >> 9) & 1u);
-        m4_wfi();
-    }
-}
-#endif

@@ -55,7 +55,24 @@ $(BUILD)/native/lcmgen/%.o: $(LCM_GEN_C_DIR)/%.c $(LCM_GEN_C_STAMP)
 $(BUILD)/native/libtaulcm.a: $(LCM_GEN_OBJS)
 	$(Q)rm -f $@ && ar rcs $@ $^
 
-.PHONY: lcm-gen lcm-test
+# The simulated motor driver behind `tauctl run`: firmware + plant (libtausim, libtau) with LCM.
+DRIVER_LCM := $(BUILD)/native/tauctl-driver-lcm
+DRIVER_LCM_SRCS := $(wildcard firmware/port/native/lcm/*.c)
+DRIVER_LCM_OBJS := $(patsubst firmware/port/native/lcm/%.c,$(BUILD)/native/driver-lcm/%.o,$(DRIVER_LCM_SRCS))
+$(BUILD)/native/driver-lcm/%.o: firmware/port/native/lcm/%.c $(LCM_GEN_C_STAMP)
+	@mkdir -p $(@D)
+	@$(if $(Q),echo "  CC [driver-lcm] $<";)
+	$(Q)$(CC) $(NATIVE_CFLAGS) -Ifirmware/port/native $(LCM_CFLAGS) -c $< -o $@
+$(DRIVER_LCM): $(DRIVER_LCM_OBJS) $(BUILD)/native/libtausim.a $(BUILD)/native/libtaulcm.a $(BUILD)/native/libtau.a
+	@$(if $(Q),echo "  LD $@";)
+	$(Q)$(CC) -o $@ $(DRIVER_LCM_OBJS) $(BUILD)/native/libtausim.a $(BUILD)/native/libtaulcm.a \
+	  $(BUILD)/native/libtau.a $(LCM_LIBS) -lm
+-include $(DRIVER_LCM_OBJS:.o=.d)
+
+.PHONY: lcm-gen lcm-test driver-lcm
+## driver-lcm: build build/native/tauctl-driver-lcm, the simulated motor driver of `tauctl run`
+driver-lcm: $(DRIVER_LCM)
+
 ## lcm-gen: generate the C and Python LCM bindings into build/gen/ from protocol/lcm/*.lcm
 lcm-gen: $(LCM_GEN_C_STAMP) $(LCM_GEN_PY_STAMP) $(BUILD)/native/libtaulcm.a
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import lcm
 
+from . import lcm_types as T
 from .errors import LinkError
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "resolve_field",
     "numeric_fields",
     "Link",
+    "request_params",
 ]
 
 DEFAULT_GROUP = "239.255.76.67"
@@ -329,3 +331,39 @@ class Link:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# --------------------------------------------------------------------------- live tuning client
+
+
+def request_params(
+    link: Link,
+    values: dict[str, float],
+    timeout: float = 5.0,
+    client: str = "tauctl",
+    request_id: int | None = None,
+    resend: float = 1.0,
+):
+    """Send a param_request_t and wait for the matching param_response_t (None on timeout).
+
+    The request is re-sent every ``resend`` seconds until answered (a driver that is still
+    starting has no subscriber yet); the driver applies a request id once and answers a duplicate
+    with the outcome of the first.
+    """
+    rid = int(request_id if request_id is not None else time.time_ns() & 0x7FFFFFFFFFFF)
+    got: list = []
+    link.subscribe(T.CHANNEL_PARAM_RESPONSE, T.param_response_t,
+                   lambda _c, m: got.append(m) if m.request_id == rid else None)
+    req = T.param_request_t()
+    req.request_id, req.client = rid, client
+    req.names, req.values = list(values), [float(v) for v in values.values()]
+    req.n = len(req.names)
+    end = time.monotonic() + timeout
+    next_send = 0.0
+    while not got and time.monotonic() < end:
+        if time.monotonic() >= next_send:
+            req.utime = now_us()
+            link.publish(T.CHANNEL_PARAM_REQUEST, req)
+            next_send = time.monotonic() + resend
+        link.handle(0.02)
+    return got[0] if got else None

@@ -6,7 +6,8 @@ import argparse
 import json
 
 from .. import lcm_types as T
-from ..lcm_link import Link
+from ..errors import LinkError, ScenarioError
+from ..lcm_link import Link, request_params
 from ..monitor import DEFAULT_FIELDS, format_line, run_gui, run_headless
 
 __all__ = ["add_subparser"]
@@ -35,13 +36,44 @@ def add_subparser(subparsers) -> None:
                    help="seconds of history in the plots (default 5)")
     p.add_argument("--save", default=None, metavar="PNG",
                    help="write the last plot frame to PNG (works with no display)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="live tuning: send one param_request_t with every --set (e.g. --set "
+                   "kp=1500 --set tau=0.012), print the driver's answer, then monitor; with "
+                   "--duration 0 only send")
     p.add_argument("--json", action="store_true", help="print the final summary as JSON")
     p.set_defaults(func=_run)
 
 
+def _parse_sets(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for it in items:
+        name, sep, val = it.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip()] = float(val)
+        except ValueError:
+            raise ScenarioError("--set", "NAME=VALUE with a number VALUE", it) from None
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
     fields = tuple(f.strip() for f in args.fields.split(",") if f.strip())
+    sets = _parse_sets(args.set)
+    rc = 0
     with Link(args.url) as link:
+        if sets:
+            resp = request_params(link, sets, timeout=5.0, client="tauctl monitor")
+            if resp is None:
+                raise LinkError("no param_response_t within 5 s: is `tauctl run` running on this "
+                                "LCM URL?")
+            if resp.accepted:
+                print(f"applied {sets} at tick {resp.applied_tick} (params v{resp.params.version})")
+            else:
+                print(f"rejected ({resp.error}): {resp.message}")
+                rc = 1
+            if args.duration == 0:
+                return rc
         if args.headless:
             snap = run_headless(link, args.channel, fields, args.duration, args.interval,
                                 out=None if args.json else __import__("sys").stdout)
@@ -51,4 +83,4 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps(snap, indent=2, default=str))
     else:
         print("summary: " + format_line(snap))
-    return 0
+    return rc

@@ -3,19 +3,18 @@
 # libtausim.a (static, for tests/sim) is built by the top-level Makefile. Here: the position-
 # independent shared library the host loads through ctypes (tauctl sim), and the bench step.
 
-PIC_OBJS := $(call objs,native-pic,$(FW_SRCS) $(SIM_SRCS))
+# A position-independent variant of libtau.a and libtausim.a (same rules as build/native, plus
+# -fPIC), linked whole into the shared library, so the .so holds exactly what the static
+# libraries hold. Objects that other fragments add to the native libtau.a (the generated CAN
+# codec) are added here too.
+$(eval $(call native_variant,native-pic,-fPIC))
+$(BUILD)/native-pic/libtau.a: $(call objs,native-pic,$(CAN_GEN_SRC))
+-include $(patsubst %.o,%.d,$(call objs,native-pic,$(CAN_GEN_SRC)))
 
-$(BUILD)/native-pic/obj/%.o: %.c | gen-c
-	@mkdir -p $(@D)
-	@$(if $(Q),echo "  CC [native-pic] $<";)
-	$(Q)$(CC) $(NATIVE_CFLAGS) -fPIC -c $< -o $@
-
-$(BUILD)/native/libtausim.so: $(PIC_OBJS)
+$(BUILD)/native/libtausim.so: $(BUILD)/native-pic/libtau.a $(BUILD)/native-pic/libtausim.a
 	@mkdir -p $(@D)
 	@$(if $(Q),echo "  LD $@";)
-	$(Q)$(CC) -shared -o $@ $^ -lm
-
--include $(PIC_OBJS:.o=.d)
+	$(Q)$(CC) -shared -o $@ -Wl,--whole-archive $^ -Wl,--no-whole-archive -Wl,--no-undefined -lm
 
 SIM_TEST_BINS := $(patsubst tests/sim/%.c,$(BUILD)/native/simtests/%,$(SIM_TESTS))
 

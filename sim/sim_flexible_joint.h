@@ -49,4 +49,9 @@ typedef struct {
 
 void sim_flexible_joint_cache(sim_flexible_joint_cache_t *c, const sim_flexible_joint_t *p);
 
+/* n RK4 sub-steps over h [s] under constant V (n >= 1); sin(theta1 + theta2) at the stages is
+ * rotated from its value at the call's start (one sin/cos per call; equal to libm to rounding). */
+void sim_flexible_joint_advance(const sim_flexible_joint_cache_t *c, double *x, double V, double h,
+                                int n);
+
 #endif /* SIM_FLEXIBLE_JOINT_H */

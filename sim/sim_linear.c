@@ -101,13 +101,17 @@ tau_err_t sim_linear_prepare(sim_linear_cache_t *c, const sim_linear_t *p)
     return TAU_OK;
 }
 
-void sim_linear_derivs(const void *params, const double *x, double u, double *dx)
+static double clamp_u(const sim_linear_cache_t *c, double u)
 {
-    const sim_linear_cache_t *c = params;
-    const int n = c->n;
     if (c->u_max > 0.0) {
         u = (u > c->u_max) ? c->u_max : ((u < -c->u_max) ? -c->u_max : u);
     }
+    return u;
+}
+
+static inline void derivs(const sim_linear_cache_t *c, const double *x, double u, double *dx)
+{
+    const int n = c->n;
     const double *q = x, *qd = x + n;
     for (int i = 0; i < n; i++) {
         double a = c->MiB[i] * u;
@@ -116,6 +120,38 @@ void sim_linear_derivs(const void *params, const double *x, double u, double *dx
         }
         dx[i] = qd[i];
         dx[n + i] = a;
+    }
+}
+
+void sim_linear_derivs(const void *params, const double *x, double u, double *dx)
+{
+    const sim_linear_cache_t *c = params;
+    derivs(c, x, clamp_u(c, u), dx);
+}
+
+void sim_linear_advance(const sim_linear_cache_t *c, double *x, double u, double h, int n)
+{
+    const int ns = 2 * c->n;
+    const double hs = h / (double)n, h2 = 0.5 * hs, h6 = hs / 6.0;
+    u = clamp_u(c, u);
+    for (int s = 0; s < n; s++) {
+        double k1[2 * NN], k2[2 * NN], k3[2 * NN], k4[2 * NN], y[2 * NN];
+        derivs(c, x, u, k1);
+        for (int i = 0; i < ns; i++) {
+            y[i] = x[i] + h2 * k1[i];
+        }
+        derivs(c, y, u, k2);
+        for (int i = 0; i < ns; i++) {
+            y[i] = x[i] + h2 * k2[i];
+        }
+        derivs(c, y, u, k3);
+        for (int i = 0; i < ns; i++) {
+            y[i] = x[i] + hs * k3[i];
+        }
+        derivs(c, y, u, k4);
+        for (int i = 0; i < ns; i++) {
+            x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
     }
 }
 

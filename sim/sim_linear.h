@@ -36,6 +36,9 @@ tau_err_t sim_linear_prepare(sim_linear_cache_t *c, const sim_linear_t *p);
 /* dx = f(x, u). params: sim_linear_cache_t. */
 void sim_linear_derivs(const void *params, const double *x, double u, double *dx);
 
+/* n RK4 sub-steps over h [s] under constant u (n >= 1). */
+void sim_linear_advance(const sim_linear_cache_t *c, double *x, double u, double h, int n);
+
 /* 0.5 q'^T M q' + 0.5 q^T K q [J] (meaningful for symmetric M, K). */
 double sim_linear_energy(const sim_linear_t *p, const double *x);
 

@@ -66,15 +66,15 @@ double sim_motion_stage_friction(const sim_motion_stage_t *p, const double *x)
 }
 
 /* N(x) = f(x) - L x with L = diag(0, 0, -lam0); also returns lambda(V) at x. */
-static double nonlin(const sim_motion_stage_t *p, const double *x, double u, double lam0,
-                     double *n)
+static inline double nonlin(const sim_motion_stage_t *p, const double *x, double u, double lam0,
+                            double imt, double *n)
 {
     const double V = x[1];
     const double lam = lambda_of(p, V);
     const double zd = V - lam * x[2];
     const double F = p->sigma0 * x[2] + p->sigma1 * zd + p->sigma2 * V;
     n[0] = V;
-    n[1] = (u - F) / p->mt;
+    n[1] = (u - F) * imt;
     n[2] = V - (lam - lam0) * x[2];
     return lam;
 }
@@ -84,12 +84,21 @@ static double etdrk4(const sim_motion_stage_t *p, const double *x, double u, dou
                      double *out)
 {
     const double lam0 = lambda_of(p, x[1]);
+    const double imt = 1.0 / p->mt;
     const double xh = -lam0 * h;
-    double e2, p1h, q1, q2, q3, dummy2, dummy3;
-    sim_phi123(0.5 * xh, &p1h, &dummy2, &dummy3);
+    double p1h, q1, q2, q3, e2;
     sim_phi123(xh, &q1, &q2, &q3);
-    e2 = exp(0.5 * xh);
-    const double e1 = e2 * e2;
+    if (xh > -1.0) {
+        /* phi_1(x/2) from phi_1..3(x): e^{x/2} = 1 + (x/2) phi_1(x/2) has no closed link to the
+         * phi(x) values, so use its own series (|x/2| < 0.5) */
+        double d2, d3;
+        sim_phi123(0.5 * xh, &p1h, &d2, &d3);
+        e2 = 1.0 + 0.5 * xh * p1h;
+    } else {
+        e2 = exp(0.5 * xh);
+        p1h = (e2 - 1.0) / (0.5 * xh);
+    }
+    const double e1 = 1.0 + xh * q1; /* e^x = 1 + x phi_1(x), exact in the series branch too */
     const double hh = 0.5 * h;
     const double cz = hh * p1h; /* (e^{-lam0 h/2} - 1) / (-lam0) */
     const double f1 = h * (q1 - 3.0 * q2 + 4.0 * q3);
@@ -98,21 +107,21 @@ static double etdrk4(const sim_motion_stage_t *p, const double *x, double u, dou
 
     double nn[3], na[3], nb[3], nc[3], a[3], b[3], c[3];
     double dl = 0.0, lam;
-    nonlin(p, x, u, lam0, nn);
+    nonlin(p, x, u, lam0, imt, nn);
     a[0] = x[0] + hh * nn[0];
     a[1] = x[1] + hh * nn[1];
     a[2] = e2 * x[2] + cz * nn[2];
-    lam = nonlin(p, a, u, lam0, na);
+    lam = nonlin(p, a, u, lam0, imt, na);
     dl = fmax(dl, fabs(lam - lam0));
     b[0] = x[0] + hh * na[0];
     b[1] = x[1] + hh * na[1];
     b[2] = e2 * x[2] + cz * na[2];
-    lam = nonlin(p, b, u, lam0, nb);
+    lam = nonlin(p, b, u, lam0, imt, nb);
     dl = fmax(dl, fabs(lam - lam0));
     c[0] = x[0] + h * nb[0];
     c[1] = x[1] + h * nb[1];
     c[2] = e2 * a[2] + cz * (2.0 * nb[2] - nn[2]);
-    lam = nonlin(p, c, u, lam0, nc);
+    lam = nonlin(p, c, u, lam0, imt, nc);
     dl = fmax(dl, fabs(lam - lam0));
     const double h6 = h / 6.0;
     out[0] = x[0] + h6 * (nn[0] + 2.0 * (na[0] + nb[0]) + nc[0]);
@@ -120,8 +129,21 @@ static double etdrk4(const sim_motion_stage_t *p, const double *x, double u, dou
     out[2] = e1 * x[2] + f1 * nn[2] + f2 * (na[2] + nb[2]) + f3 * nc[2];
     /* Explicit stiffness left: the lambda drift, and the V-z loop gain sqrt(sigma1 lam / mt)
      * (the sigma1 z' term couples the fast bristle mode into the explicitly treated V). */
-    const double lmax = fmax(lam0, lam0 + dl);
-    return fmax(dl, sqrt(p->sigma1 * lmax / p->mt)) * h;
+    const double lmax = lam0 + dl;
+    const double coup2 = p->sigma1 * lmax * imt * h * h; /* (sqrt(sigma1 lam / mt) h)^2 */
+    const double dlh = dl * h;
+    return (dlh * dlh > coup2) ? dlh : sqrt(coup2);
+}
+
+static void step_rec(const sim_motion_stage_t *p, double *x, double u, double h, int depth);
+
+void sim_motion_stage_advance(const sim_motion_stage_t *p, double *x, double u, double h, int n)
+{
+    const double hs = h / (double)n;
+    u = clamp_u(p, u);
+    for (int i = 0; i < n; i++) {
+        step_rec(p, x, u, hs, 0);
+    }
 }
 
 static void step_rec(const sim_motion_stage_t *p, double *x, double u, double h, int depth)

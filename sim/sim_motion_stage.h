@@ -59,4 +59,7 @@ double sim_motion_stage_friction(const sim_motion_stage_t *p, const double *x);
 /* Advance x by h [s] under constant u with the ETDRK4 scheme above. */
 void sim_motion_stage_step(const sim_motion_stage_t *p, double *x, double u, double h);
 
+/* n equal sub-steps of sim_motion_stage_step over h [s] (n >= 1). */
+void sim_motion_stage_advance(const sim_motion_stage_t *p, double *x, double u, double h, int n);
+
 #endif /* SIM_MOTION_STAGE_H */

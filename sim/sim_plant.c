@@ -161,28 +161,24 @@ void sim_plant_advance(sim_plant_t *p, double u, double h, int substeps)
     if (substeps < 1) {
         substeps = 1;
     }
-    const double hs = h / (double)substeps;
-    for (int s = 0; s < substeps; s++) {
-        switch (p->kind) {
-        case SIM_PLANT_TWO_MASS:
-            sim_two_mass_step(&p->params.two_mass, p->x, &p->mode, u, hs);
-            break;
-        case SIM_PLANT_FLEXIBLE_JOINT:
-            sim_rk4_step(sim_flexible_joint_derivs, &p->fj, SIM_FLEXIBLE_JOINT_N, p->x, u, hs);
-            break;
-        case SIM_PLANT_MOTION_STAGE:
-            sim_motion_stage_step(&p->params.motion_stage, p->x, u, hs);
-            break;
-        case SIM_PLANT_TWO_LINK_ARM:
-            sim_rk4_step(sim_two_link_arm_derivs, &p->params.two_link_arm, SIM_TWO_LINK_ARM_N,
-                         p->x, u, hs);
-            break;
-        case SIM_PLANT_LINEAR:
-            sim_rk4_step(sim_linear_derivs, &p->lin, p->n_states, p->x, u, hs);
-            break;
-        default:
-            return;
-        }
+    switch (p->kind) {
+    case SIM_PLANT_TWO_MASS:
+        sim_two_mass_advance(&p->params.two_mass, p->x, &p->mode, u, h, substeps);
+        break;
+    case SIM_PLANT_FLEXIBLE_JOINT:
+        sim_flexible_joint_advance(&p->fj, p->x, u, h, substeps);
+        break;
+    case SIM_PLANT_MOTION_STAGE:
+        sim_motion_stage_advance(&p->params.motion_stage, p->x, u, h, substeps);
+        break;
+    case SIM_PLANT_TWO_LINK_ARM:
+        sim_two_link_arm_advance(&p->params.two_link_arm, p->x, u, h, substeps);
+        break;
+    case SIM_PLANT_LINEAR:
+        sim_linear_advance(&p->lin, p->x, u, h, substeps);
+        break;
+    default:
+        break;
     }
 }
 

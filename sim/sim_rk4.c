@@ -37,24 +37,39 @@ void sim_rk4_step(sim_derivs_fn f, const void *params, int n, double *x, double 
     }
 }
 
+/* 1/(k)! for k = 3..18: the Taylor coefficients of phi_3. */
+static const double inv_fact3[16] = {
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362880.0,
+    1.0 / 3628800.0,
+    1.0 / 39916800.0,
+    1.0 / 479001600.0,
+    1.0 / 6227020800.0,
+    1.0 / 87178291200.0,
+    1.0 / 1307674368000.0,
+    1.0 / 20922789888000.0,
+    1.0 / 355687428096000.0,
+    1.0 / 6402373705728000.0,
+};
+
 void sim_phi123(double x, double *phi1, double *phi2, double *phi3)
 {
     if (fabs(x) < 0.5) {
-        /* Taylor series phi_k = sum_j x^j / (j+k)!; with |x| < 0.5 the 18th term is below 2^-80. */
-        double t = 1.0, p1 = 0.0, p2 = 0.0, p3 = 0.0; /* t = x^j */
-        double c1 = 1.0, c2 = 0.5, c3 = 1.0 / 6.0; /* 1/(j+1)!, 1/(j+2)!, 1/(j+3)! at j = 0 */
-        for (int j = 0; j < 18; j++) {
-            p1 += c1 * t;
-            p2 += c2 * t;
-            p3 += c3 * t;
-            t *= x;
-            c1 /= (double)(j + 2);
-            c2 /= (double)(j + 3);
-            c3 /= (double)(j + 4);
+        /* phi_3 = sum_j x^j / (j+3)! by Horner (|x| < 0.5: the dropped term is < 2^-70), then
+         * phi_k = 1/k! + x phi_{k+1} downwards. */
+        double p3 = inv_fact3[15];
+        for (int j = 14; j >= 0; j--) {
+            p3 = p3 * x + inv_fact3[j];
         }
-        *phi1 = p1;
-        *phi2 = p2;
+        const double p2 = 0.5 + x * p3;
         *phi3 = p3;
+        *phi2 = p2;
+        *phi1 = 1.0 + x * p2;
         return;
     }
     const double e = exp(x);

@@ -3,6 +3,8 @@
 
 #include <math.h>
 
+#include "sim_rk4_inline.h"
+
 void sim_two_link_arm_defaults(sim_two_link_arm_t *p)
 {
     p->ks = 0.1772;
@@ -24,16 +26,20 @@ void sim_two_link_arm_defaults(sim_two_link_arm_t *p)
     p->Tm_max = 0.4;
 }
 
-void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, double *dx)
+static double clamp_t(const sim_two_link_arm_t *p, double Tm)
 {
-    const sim_two_link_arm_t *p = params;
     if (p->Tm_max > 0.0) {
         Tm = (Tm > p->Tm_max) ? p->Tm_max : ((Tm < -p->Tm_max) ? -p->Tm_max : Tm);
     }
+    return Tm;
+}
+
+/* Equations of motion given sin/cos of d = theta1 - theta2 and sin theta1, sin theta2. */
+static inline void eom(const sim_two_link_arm_t *p, const double *x, double Tm, double sd,
+                       double cd, double s1, double s2, double *dx)
+{
     const double m2eq = p->m2 + p->m_enc + p->m_b;
     const double b = 0.5 * p->m2 * p->l1 * p->l2;
-    const double d = x[0] - x[1];
-    const double cd = cos(d), sd = sin(d);
     const double w1 = x[2], w2 = x[3];
     const double M11 = p->Jm + p->Jd + p->J1 + m2eq * p->l1 * p->l1;
     const double M12 = b * cd;
@@ -41,14 +47,89 @@ void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, dou
     const double spring = p->ks * (x[0] - x[1]);
     /* Right-hand side: T - c(q, q') - C q' - G(q) - K_s q */
     const double r1 = Tm - b * sd * w2 * w2 - (p->c11 * w1 + p->c12 * w2) -
-                      (0.5 * p->m1 + m2eq) * p->g * p->l1 * sin(x[0]) - spring;
+                      (0.5 * p->m1 + m2eq) * p->g * p->l1 * s1 - spring;
     const double r2 = b * sd * w1 * w1 - (p->c21 * w1 + p->c22 * w2) -
-                      0.5 * p->m2 * p->g * p->l2 * sin(x[1]) + spring;
-    const double det = M11 * M22 - M12 * M12; /* > 0: M is positive definite for Table 1 */
+                      0.5 * p->m2 * p->g * p->l2 * s2 + spring;
+    const double idet = 1.0 / (M11 * M22 - M12 * M12); /* M is positive definite */
     dx[0] = w1;
     dx[1] = w2;
-    dx[2] = (M22 * r1 - M12 * r2) / det;
-    dx[3] = (M11 * r2 - M12 * r1) / det;
+    dx[2] = (M22 * r1 - M12 * r2) * idet;
+    dx[3] = (M11 * r2 - M12 * r1) * idet;
+}
+
+void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, double *dx)
+{
+    const sim_two_link_arm_t *p = params;
+    const double d = x[0] - x[1];
+    eom(p, x, clamp_t(p, Tm), sin(d), cos(d), sin(x[0]), sin(x[1]), dx);
+}
+
+/* sin and cos of base + e from those of base: e is the small change of an angle between RK4
+ * stages (|e| = h |omega|); Taylor to e^9 / e^10 (error < 1e-17 for |e| < 0.05), libm beyond. */
+static inline void rotate(double s, double co, double e, double *se, double *ce)
+{
+    double sn, cs;
+    const double e2 = e * e;
+    if (e2 < 1e-6) {
+        /* |e| < 1e-3 (the usual case: e = h * omega): truncation below 1e-17, short chains */
+        sn = e - e * e2 * (1.0 / 6.0);
+        cs = 1.0 - 0.5 * e2 + e2 * e2 * (1.0 / 24.0);
+    } else if (e2 < 2.5e-3) {
+        /* |e| < 0.05: Taylor to e^9 / e^10 in Estrin form, truncation below 1e-17 */
+        const double e4 = e2 * e2;
+        sn = e * ((1.0 - e2 * (1.0 / 6.0)) + e4 * ((1.0 / 120.0) - e2 * (1.0 / 5040.0)) +
+                  e4 * e4 * (1.0 / 362880.0));
+        cs = (1.0 - 0.5 * e2) + e4 * ((1.0 / 24.0) - e2 * (1.0 / 720.0)) +
+             e4 * e4 * ((1.0 / 40320.0) - e2 * (1.0 / 3628800.0));
+    } else {
+        sn = sin(e);
+        cs = cos(e);
+    }
+    *se = s * cs + co * sn;
+    *ce = co * cs - s * sn;
+}
+
+typedef struct {
+    const sim_two_link_arm_t *p;
+    double th1, th2;       /* angles at the start of the sub-step [rad] */
+    double s1, c1, s2, c2; /* their sines and cosines */
+} stage_ctx_t;
+
+static inline void stage(const stage_ctx_t *c, const double *y, double Tm, double *dx)
+{
+    double s1, c1, s2, c2;
+    rotate(c->s1, c->c1, y[0] - c->th1, &s1, &c1);
+    rotate(c->s2, c->c2, y[1] - c->th2, &s2, &c2);
+    /* d = theta1 - theta2 by the angle-difference identities */
+    eom(c->p, y, Tm, s1 * c2 - c1 * s2, c1 * c2 + s1 * s2, s1, s2, dx);
+}
+
+void sim_two_link_arm_advance(const sim_two_link_arm_t *p, double *x, double Tm, double h, int n)
+{
+    const double hs = h / (double)n;
+    Tm = clamp_t(p, Tm);
+    stage_ctx_t c;
+    c.p = p;
+    c.th1 = x[0];
+    c.th2 = x[1];
+    c.s1 = sin(x[0]);
+    c.c1 = cos(x[0]);
+    c.s2 = sin(x[1]);
+    c.c2 = cos(x[1]);
+    for (int i = 0; i < n; i++) {
+        SIM_RK4_STEP(SIM_TWO_LINK_ARM_N, stage, &c, x, Tm, hs, x);
+        /* carry the sines and cosines to the new angles (resynchronised with libm at every call,
+         * i.e. every control period or piece of one) */
+        double s, co;
+        rotate(c.s1, c.c1, x[0] - c.th1, &s, &co);
+        c.s1 = s;
+        c.c1 = co;
+        rotate(c.s2, c.c2, x[1] - c.th2, &s, &co);
+        c.s2 = s;
+        c.c2 = co;
+        c.th1 = x[0];
+        c.th2 = x[1];
+    }
 }
 
 double sim_two_link_arm_energy(const sim_two_link_arm_t *p, const double *x)

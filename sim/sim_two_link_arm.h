@@ -40,6 +40,13 @@ void sim_two_link_arm_defaults(sim_two_link_arm_t *p);
 /* dx = f(x, T_m): solves the 2x2 mass matrix in closed form. params: sim_two_link_arm_t. */
 void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, double *dx);
 
+/* n RK4 sub-steps over h [s] under constant T_m (n >= 1). Within a sub-step the stage angles
+ * sines and cosines are rotated from those at the sub-step start by short Taylor series of the
+ * angle increment, and carried from sub-step to sub-step the same way; libm is called twice per
+ * call (not 16 times per sub-step). The result equals the libm evaluation to rounding (a few ulp
+ * per sub-step, reset at every call). */
+void sim_two_link_arm_advance(const sim_two_link_arm_t *p, double *x, double Tm, double h, int n);
+
 /* Kinetic plus potential energy (gravity taken zero at theta = 0) [J]. */
 double sim_two_link_arm_energy(const sim_two_link_arm_t *p, const double *x);
 

@@ -3,7 +3,7 @@
 
 #include <math.h>
 
-#include "sim_rk4.h"
+#include "sim_rk4_inline.h"
 
 #define MAX_EVENTS 16     /* mode switches handled inside one step (guards against Zeno loops) */
 #define ROOT_ITERS 60     /* regula-falsi iterations bound */
@@ -12,6 +12,7 @@
 typedef struct {
     const sim_two_mass_t *p;
     int mode;
+    double im1, im2; /* 1/m1, 1/m2 [1/kg]: no division in the stages */
 } mode_ctx_t;
 
 void sim_two_mass_defaults(sim_two_mass_t *p)
@@ -36,9 +37,8 @@ static double clamp_input(const sim_two_mass_t *p, double F)
     return F;
 }
 
-static void derivs_mode(const void *ctx, const double *x, double F, double *dx)
+static inline void derivs_mode(const mode_ctx_t *c, const double *x, double F, double *dx)
 {
-    const mode_ctx_t *c = ctx;
     const sim_two_mass_t *p = c->p;
     const double fs = p->k * (x[0] - x[2]); /* spring force on m1 toward x2 [N] */
     if (c->mode == SIM_MODE_STICK) {
@@ -46,10 +46,10 @@ static void derivs_mode(const void *ctx, const double *x, double F, double *dx)
         dx[1] = 0.0;
     } else {
         dx[0] = x[1];
-        dx[1] = (F - fs - p->C * (double)c->mode) / p->m1;
+        dx[1] = (F - fs - p->C * (double)c->mode) * c->im1;
     }
     dx[2] = x[3];
-    dx[3] = fs / p->m2;
+    dx[3] = fs * c->im2;
 }
 
 void sim_two_mass_derivs(const void *params, const double *x, double F, double *dx)
@@ -105,16 +105,16 @@ void sim_two_mass_step(const sim_two_mass_t *p, double *x, int *mode, double F, 
 {
     F = clamp_input(p, F);
     if (p->C <= 0.0) {
-        mode_ctx_t c = {p, SIM_MODE_SLIP_POS};
-        sim_rk4_step(derivs_mode, &c, SIM_TWO_MASS_N, x, F, h);
+        mode_ctx_t c = {p, SIM_MODE_SLIP_POS, 1.0 / p->m1, 1.0 / p->m2};
+        SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, h, x);
         *mode = SIM_MODE_SLIP_POS;
         return;
     }
     double rem = h;
     for (int ev = 0; ev <= MAX_EVENTS && rem > 0.0; ev++) {
-        mode_ctx_t c = {p, *mode};
+        mode_ctx_t c = {p, *mode, 1.0 / p->m1, 1.0 / p->m2};
         double y[SIM_TWO_MASS_N];
-        sim_rk4_trial(derivs_mode, &c, SIM_TWO_MASS_N, x, F, rem, y);
+        SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, rem, y);
         double sgn = 1.0;
         if (*mode == SIM_MODE_STICK) {
             sgn = (net_force(p, y, F) >= 0.0) ? 1.0 : -1.0;
@@ -161,7 +161,7 @@ void sim_two_mass_step(const sim_two_mass_t *p, double *x, int *mode, double F, 
             if (!(s > a && s < b)) {
                 s = 0.5 * (a + b);
             }
-            sim_rk4_trial(derivs_mode, &c, SIM_TWO_MASS_N, x, F, s, y);
+            SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, s, y);
             const double gs = event_value(p, *mode, y, F, sgn);
             if (gs > 0.0) {
                 a = s;
@@ -180,7 +180,7 @@ void sim_two_mass_step(const sim_two_mass_t *p, double *x, int *mode, double F, 
             }
         }
         /* Advance to b, the end at or just past the event. */
-        sim_rk4_trial(derivs_mode, &c, SIM_TWO_MASS_N, x, F, b, y);
+        SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, b, y);
         for (int i = 0; i < SIM_TWO_MASS_N; i++) {
             x[i] = y[i];
         }
@@ -196,6 +196,24 @@ void sim_two_mass_step(const sim_two_mass_t *p, double *x, int *mode, double F, 
                 *mode = (fn > 0.0) ? SIM_MODE_SLIP_POS : SIM_MODE_SLIP_NEG;
             }
         }
+    }
+}
+
+void sim_two_mass_advance(const sim_two_mass_t *p, double *x, int *mode, double F, double h,
+                          int n)
+{
+    const double hs = h / (double)n;
+    if (p->C <= 0.0) {
+        const mode_ctx_t c = {p, SIM_MODE_SLIP_POS, 1.0 / p->m1, 1.0 / p->m2};
+        F = clamp_input(p, F);
+        for (int i = 0; i < n; i++) {
+            SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, hs, x);
+        }
+        *mode = SIM_MODE_SLIP_POS;
+        return;
+    }
+    for (int i = 0; i < n; i++) {
+        sim_two_mass_step(p, x, mode, F, hs);
     }
 }
 

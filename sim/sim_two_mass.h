@@ -44,6 +44,10 @@ int sim_two_mass_mode(const sim_two_mass_t *p, const double *x, double F);
 /* Advance x by h [s] under constant force F, handling stick/slip events; *mode is updated. */
 void sim_two_mass_step(const sim_two_mass_t *p, double *x, int *mode, double F, double h);
 
+/* n equal sub-steps of sim_two_mass_step over h [s] (n >= 1). */
+void sim_two_mass_advance(const sim_two_mass_t *p, double *x, int *mode, double F, double h,
+                          int n);
+
 /* Mechanical energy 0.5 m1 x1'^2 + 0.5 m2 x2'^2 + 0.5 k (x1 - x2)^2 [J]. */
 double sim_two_mass_energy(const sim_two_mass_t *p, const double *x);
 

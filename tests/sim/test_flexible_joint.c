@@ -111,6 +111,32 @@ static void test_flexible_joint_voltage_is_clamped(void **state)
     assert_true(x[1] > 0.0);
 }
 
+/* The fast path (sim_flexible_joint_advance: sin(theta1 + theta2) rotated between stages) and
+ * RK4 on sim_flexible_joint_derivs (libm at every stage) agree to 1e-12 rad over 2 s of a driven
+ * swing through large angles. */
+static void test_flexible_joint_fast_path_equals_libm_path(void **state)
+{
+    (void)state;
+    sim_flexible_joint_cache_t c;
+    sim_flexible_joint_t p;
+    sim_flexible_joint_defaults(&p);
+    sim_flexible_joint_cache(&c, &p);
+    double x[4] = {0.5, 2.0, 0.3, -5.0}, y[4] = {0.5, 2.0, 0.3, -5.0};
+    double err = 0.0;
+    for (int k = 0; k < 2000; k++) {
+        const double V = 6.0 * sin(0.005 * k);
+        sim_flexible_joint_advance(&c, x, V, 1e-3, 10);
+        for (int i = 0; i < 10; i++) {
+            sim_rk4_step(sim_flexible_joint_derivs, &c, 4, y, V, 1e-4);
+        }
+        for (int i = 0; i < 4; i++) {
+            err = fmax(err, fabs(x[i] - y[i]));
+        }
+    }
+    assert_true(fabs(x[0]) > 1.0); /* it did swing */
+    assert_true(err < 1e-12);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -118,6 +144,7 @@ int main(void)
         cmocka_unit_test(test_flexible_joint_power_balance_matches_eqs_26_to_28),
         cmocka_unit_test(test_flexible_joint_joint_mode_is_analytic_without_emf_and_gravity),
         cmocka_unit_test(test_flexible_joint_voltage_is_clamped),
+        cmocka_unit_test(test_flexible_joint_fast_path_equals_libm_path),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -102,6 +102,32 @@ static void test_two_link_arm_torque_limit_is_0_4_Nm(void **state)
     assert_memory_equal(x, y, sizeof(x));
 }
 
+/* The fast path (sim_two_link_arm_advance: stage sines rotated from the sub-step start) and the
+ * reference path (RK4 on sim_two_link_arm_derivs, libm at every stage) agree to 1e-12 rad over
+ * 2 s of a large, fast swing (|theta'| up to ~10 rad/s, so the rotation angle per stage reaches
+ * 5e-4 rad). */
+static void test_two_link_arm_fast_path_equals_libm_path(void **state)
+{
+    (void)state;
+    sim_two_link_arm_t p;
+    sim_two_link_arm_defaults(&p);
+    double x[4] = {1.2, -0.7, 3.0, -8.0}, y[4] = {1.2, -0.7, 3.0, -8.0};
+    double wmax = 0.0, err = 0.0;
+    for (int k = 0; k < 2000; k++) {
+        const double T = 0.3 * sin(0.01 * k);
+        sim_two_link_arm_advance(&p, x, T, 1e-3, 10);
+        for (int i = 0; i < 10; i++) {
+            sim_rk4_step(sim_two_link_arm_derivs, &p, 4, y, T, 1e-4);
+        }
+        for (int i = 0; i < 4; i++) {
+            err = fmax(err, fabs(x[i] - y[i]));
+        }
+        wmax = fmax(wmax, fabs(x[3]));
+    }
+    assert_true(wmax > 5.0);
+    assert_true(err < 1e-12);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -109,6 +135,7 @@ int main(void)
         cmocka_unit_test(test_two_link_arm_damping_only_dissipates),
         cmocka_unit_test(test_two_link_arm_matches_linearisation_at_small_angles),
         cmocka_unit_test(test_two_link_arm_torque_limit_is_0_4_Nm),
+        cmocka_unit_test(test_two_link_arm_fast_path_equals_libm_path),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

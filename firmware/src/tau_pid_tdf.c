@@ -8,21 +8,16 @@
 
 #define PEND_FIRST (1u << 31) /* private pending bit: no step since init/reset */
 
-/* round(a · b / 2^s) for |a| < 2^63, 0 <= b < 2^32, s in [32, 94]; exact 96-bit product. */
-static int64_t mul_i64_u32_shr(int64_t a, uint32_t b, unsigned s)
+/* round(a · b / 2^31) for |a| <= 2^62, 0 <= b < 2^31, from the exact 96-bit product
+ * a·b = H·2^32 + L: the result 2H + round(L / 2^31) fits int64 because |a·b| < 2^93. */
+static int64_t mul_i64_q31(int64_t a, uint32_t b)
 {
     uint64_t al = (uint32_t)(uint64_t)a;
     int64_t ah = a >> 32;
     uint64_t pl = al * b;
-    int64_t H = ah * (int64_t)b + (int64_t)(pl >> 32); /* a·b = H·2^32 + low word */
-    unsigned k = s - 32u;
-    if (k == 0u) {
-        return H + (int64_t)((uint32_t)pl >> 31);
-    }
-    if (k >= 63u) {
-        return 0;
-    }
-    return (H + ((int64_t)1 << (k - 1u))) >> k;
+    int64_t H = ah * (int64_t)b + (int64_t)(pl >> 32);
+    uint64_t L = (uint32_t)pl;
+    return H * 2 + (int64_t)((L + ((uint64_t)1 << 30)) >> 31);
 }
 
 /* v·2^k for k >= 0 saturated to ±lim, or round(v·2^k) for k < 0. */
@@ -256,7 +251,7 @@ static __attribute__((noinline)) int64_t isum_clamp(const tau_pid_tdf_t *c, int6
 /* True when the new isum's high word is beyond the bound (cheap test; exact clamp follows). */
 static inline bool isum_out(int64_t isum, int32_t ihi)
 {
-    return (uint32_t)((int32_t)(isum >> 32) + ihi) > 2u * (uint32_t)ihi;
+    return (uint32_t)(isum >> 32) + (uint32_t)ihi > 2u * (uint32_t)ihi;
 }
 
 /* The output is outside [u_min, u_max]: clamp, and apply the anti-windup. Returns the clamped
@@ -279,7 +274,7 @@ static __attribute__((noinline)) uint64_t saturated(tau_pid_tdf_t *c, int64_t ac
         /* bias += kb·(u − u*), in accumulator units: u*·2^s = acc_true − 2^(s−1). */
         int64_t acc_true = acc + c->t_base;
         int64_t e = (int64_t)u * ((int64_t)1 << c->s) - acc_true + ((int64_t)1 << (c->s - 1u));
-        int64_t bias = c->bias + mul_i64_u32_shr(e, (uint32_t)c->kb, 31u);
+        int64_t bias = c->bias + mul_i64_q31(e, (uint32_t)c->kb);
         if (bias > c->bias_lim || bias < -c->bias_lim) {
             bias = (bias > 0) ? c->bias_lim : -c->bias_lim;
         }
@@ -335,8 +330,8 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
         int64_t f = c->dfilt + (int64_t)TAU_CTL_QSUB(dl, c->df, qf) * c->d_beta;
         c->dfilt = f;
         df = tau_sat_q31((f + ((int64_t)1 << 30)) >> 31);
-        c->df = df;
     }
+    c->df = df;
     TAU_CTL_Q_READ(qf);
     st |= qf << 1; /* TAU_STATUS_SAT_ACC */
     int32_t alpha_d = tau_ctl_delay_step(&c->delay, alpha, &st);

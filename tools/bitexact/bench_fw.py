@@ -171,17 +171,20 @@ def _sym(elf: Path, names: set[str]) -> dict[str, tuple[int, int]]:
     return res
 
 
-def run_counted(elf: Path, plugin: Path, inp: Path, work: Path) -> tuple[str, list[int]]:
-    """Run the M4 image on inp with the counter; returns (log, running counts at each mark)."""
+def run_counted(elf: Path, plugin: Path, inp: Path, work: Path,
+                hist: Path | None = None) -> tuple[str, list[int]]:
+    """Run the M4 image on inp with the counter; returns (log, running counts at each mark).
+    With hist, the plugin also writes the per-address histogram of the measured windows."""
     syms = _sym(elf, {"__counted_start", "__counted_end", "bx_mark"})
     lo, hi, mark = (syms[k][0] for k in ("__counted_start", "__counted_end", "bx_mark"))
     marks_file = work / "marks.txt"
     out_bin = work / "counted-out.bin"
+    extra = f",hist={hist}" if hist is not None else ""
     cmd = [QEMU, "-M", "mps2-an386", "-cpu", "cortex-m4", "-display", "none", "-monitor", "none",
            "-serial", "none", "-semihosting-config",
            f"enable=on,target=native,arg=tauctl-qemu,arg={inp},arg={out_bin}",
            "-kernel", str(elf),
-           "-plugin", f"{plugin},lo={lo:#x},hi={hi:#x},mark={mark:#x},out={marks_file}"]
+           "-plugin", f"{plugin},lo={lo:#x},hi={hi:#x},mark={mark:#x},out={marks_file}{extra}"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     log = p.stdout + p.stderr
     if p.returncode != 0:
@@ -222,6 +225,42 @@ def map_sizes(map_path: Path) -> dict[str, int]:
         obj = re.sub(r".*\(([^)]+)\)$", r"\1", src).split("/")[-1]
         sizes[obj] = sizes.get(obj, 0) + size
     return sizes
+
+
+def functions(elf: Path) -> list[tuple[int, int, str]]:
+    """(start, end, name) of every function symbol with a size, sorted by address."""
+    out = subprocess.run([NM, "-S", "--defined-only", str(elf)], check=True, capture_output=True,
+                         text=True).stdout
+    res = []
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "tTW":
+            a = int(parts[0], 16) & ~1
+            res.append((a, a + int(parts[1], 16), parts[3]))
+    return sorted(res)
+
+
+def breakdown(elf: Path, plugin: Path, rec: Record, work: Path) -> tuple[dict[str, float], int]:
+    """Instructions per measured step by function for one record, and the total of the
+    histogram (which must equal the mark-based count: two independent paths in the plugin)."""
+    f_in, f_hist = work / f"one-{rec.label}.bin", work / f"hist-{rec.label}.txt"
+    bxvec.write_records(f_in, [rec])
+    run_counted(elf, plugin, f_in, work, hist=f_hist)
+    funcs = functions(elf)
+    starts = [f[0] for f in funcs]
+    import bisect  # noqa: PLC0415
+
+    by: dict[str, int] = {}
+    total = 0
+    for line in f_hist.read_text().splitlines():
+        a, n = line.split()
+        a, n = int(a, 16), int(n)
+        i = bisect.bisect_right(starts, a) - 1
+        name = funcs[i][2] if i >= 0 and a < funcs[i][1] else f"?{a:#x}"
+        by[name] = by.get(name, 0) + n
+        total += n
+    steps = rec.inputs.shape[0] - rec.mark_from
+    return {k: round(v / steps, 2) for k, v in sorted(by.items(), key=lambda kv: -kv[1])}, total
 
 
 def native_times(bench_bin: Path, inp: Path) -> dict[str, tuple[float, float]]:
@@ -304,6 +343,12 @@ def cmd_bench(args) -> int:
         if b.name in TARGETS:
             e["target_insns"] = TARGETS[b.name]
             e["meets_target"] = bool(e["insns_per_step"] <= TARGETS[b.name])
+        rec0 = next(r for r in recs if r.label == labels[0])
+        by, hist_total = breakdown(args.elf, args.plugin, rec0, args.work)
+        if hist_total != int(first["steps"].sum()):
+            raise SystemExit(f"bench: {b.name}: histogram total {hist_total} != mark-based "
+                             f"count {int(first['steps'].sum())}")
+        e["insns_by_function"] = by
         ctl[b.name] = e
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -318,6 +363,10 @@ def cmd_bench(args) -> int:
               f"{e['insns_delay_1']:7.2f} {e['insns_delay_4096']:7.2f} {e['code_bytes']:6d} "
               f"{e['step_bytes']:5d} {e['ram_bytes']:5d} {e['native_ns_per_step']:6.2f} "
               f"{'-' if f64 is None else f'{f64:6.2f}':>6s}  {tgt}")
+    for name, e in ctl.items():
+        if not e.get("meets_target", True):
+            parts = ", ".join(f"{k} {v:g}" for k, v in e["insns_by_function"].items())
+            print(f"  {name}: per step by function: {parts}")
     bad = [n for n, e in ctl.items() if e["insns_delay_1"] != e["insns_delay_4096"]]
     if bad:
         print(f"bench-fw: ERROR: step cost depends on the delay for {bad}")

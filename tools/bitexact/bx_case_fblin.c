@@ -78,6 +78,21 @@ const bx_case_t bx_case_fblin = {"fblin", 33, 10, 8, fblin_init, fblin_step};
 #if defined(BX_HAVE_tau_pr)
 #include "tau/tau_pr.h"
 
+#if defined(__ARM_FEATURE_DSP)
+#include <arm_acle.h>
+#endif
+
+/* z - z*, saturated: one QSUB on the M4 (as the control loop's glue would use), the portable
+ * tau_fixed form elsewhere; the results are identical. */
+static inline tau_q31_t glue_sub(tau_q31_t a, tau_q31_t b)
+{
+#if defined(__ARM_FEATURE_DSP)
+    return __qsub(a, b);
+#else
+    return tau_q31_sub(a, b);
+#endif
+}
+
 typedef struct {
     tau_fblin_t f;
     tau_fblin_cfg_t cfg;
@@ -113,12 +128,13 @@ BX_COUNTED("fblin_pr")
 static tau_q31_t fblin_pr_chain(fblin_pr_case_t *s, const tau_q31_t *x, const tau_q31_t *zref,
                                 tau_q31_t ff)
 {
-    tau_q31_t z[4], e[4];
+    tau_q31_t z[4];
     tau_fblin_coords(&s->f, x, z);
-    for (uint32_t i = 0; i < 4; i++) {
-        e[i] = tau_q31_sub(z[i], zref[i]);
-    }
-    s->u = tau_pr_step(&s->pr, e);
+    z[0] = glue_sub(z[0], zref[0]); /* e = z - z*, in place */
+    z[1] = glue_sub(z[1], zref[1]);
+    z[2] = glue_sub(z[2], zref[2]);
+    z[3] = glue_sub(z[3], zref[3]);
+    s->u = tau_pr_step(&s->pr, z);
     return tau_fblin_output(&s->f, s->u, ff);
 }
 

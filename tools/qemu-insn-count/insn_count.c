@@ -7,7 +7,11 @@
  *   mark    address of a "marker" instruction (Thumb bit ignored): each time it executes, the
  *           plugin writes one line "mark <seq> <count>" with the running count, so the guest can
  *           delimit the code it wants measured (the marker itself should lie outside [lo, hi));
- *   out     file for the output (default: qemu's log, shown with `-d plugin`).
+ *   out     file for the output (default: qemu's log, shown with `-d plugin`);
+ *   hist    file for a per-address histogram: executions of each instruction in range while a
+ *           measurement window is open (windows open at odd-numbered marks, i.e. the first,
+ *           third, ... execution of the marker, and close at the next one), written at exit as
+ *           "0xADDR count" lines. Used to attribute a step's instructions to functions.
  * At exit it writes "total <count>".
  *
  * Why a plugin: the count must include Thumb IT-block instructions whose condition fails, as the
@@ -65,6 +69,10 @@ static uint64_t mark_addr = UINT64_MAX; /* UINT64_MAX: no marker */
 static uint64_t count;                  /* instructions executed in range (one vCPU on M-profile) */
 static uint64_t mark_seq;
 static FILE *out_file;
+static char *hist_path;   /* NULL: no histogram */
+static uint64_t *hist;    /* one counter per halfword address in [range_lo, range_hi) */
+static size_t hist_len;
+static int window_open;
 
 static void emit(const char *line)
 {
@@ -82,7 +90,16 @@ static void on_mark(unsigned int vcpu_index, void *userdata)
     char line[64];
     snprintf(line, sizeof line, "mark %" PRIu64 " %" PRIu64 "\n", mark_seq, count);
     mark_seq++;
+    window_open = (int)(mark_seq & 1u);
     emit(line);
+}
+
+static void on_insn_hist(unsigned int vcpu_index, void *userdata)
+{
+    (void)vcpu_index;
+    if (window_open) {
+        hist[(uintptr_t)userdata]++;
+    }
 }
 
 static void on_tb_trans(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
@@ -94,6 +111,10 @@ static void on_tb_trans(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
         uint64_t a = qemu_plugin_insn_vaddr(insn);
         if (a >= range_lo && a < range_hi) {
             qemu_plugin_register_vcpu_insn_exec_inline(insn, PLUGIN_INLINE_ADD_U64, &count, 1);
+            if (hist != NULL) {
+                qemu_plugin_register_vcpu_insn_exec_cb(insn, on_insn_hist, PLUGIN_CB_NO_REGS,
+                                                       (void *)(uintptr_t)((a - range_lo) >> 1));
+            }
         }
         if (a == mark_addr) {
             qemu_plugin_register_vcpu_insn_exec_cb(insn, on_mark, PLUGIN_CB_NO_REGS, NULL);
@@ -111,6 +132,20 @@ static void on_exit(qemu_plugin_id_t id, void *userdata)
     if (out_file != NULL) {
         fclose(out_file);
         out_file = NULL;
+    }
+    if (hist != NULL) {
+        FILE *h = fopen(hist_path, "w");
+        if (h != NULL) {
+            for (size_t i = 0; i < hist_len; i++) {
+                if (hist[i] != 0) {
+                    fprintf(h, "0x%" PRIx64 " %" PRIu64 "\n", range_lo + 2u * (uint64_t)i,
+                            hist[i]);
+                }
+            }
+            fclose(h);
+        }
+        free(hist);
+        hist = NULL;
     }
 }
 
@@ -146,6 +181,9 @@ int qemu_plugin_install(qemu_plugin_id_t id, const struct qemu_info_t_opaque *in
         } else if (klen == 4 && strncmp(arg, "mark", 4) == 0) {
             ok = parse_addr(val, &mark_addr);
             mark_addr &= ~(uint64_t)1; /* Thumb function symbols carry bit 0 */
+        } else if (klen == 4 && strncmp(arg, "hist", 4) == 0) {
+            hist_path = strdup(val);
+            ok = (hist_path != NULL);
         } else if (klen == 3 && strncmp(arg, "out", 3) == 0) {
             out_file = fopen(val, "w");
             ok = (out_file != NULL);
@@ -161,6 +199,17 @@ int qemu_plugin_install(qemu_plugin_id_t id, const struct qemu_info_t_opaque *in
         fprintf(stderr, "insn_count: empty range lo=0x%" PRIx64 " hi=0x%" PRIx64 "\n", range_lo,
                 range_hi);
         return -1;
+    }
+    if (hist_path != NULL) {
+        if (range_hi - range_lo > ((uint64_t)1 << 26)) {
+            fprintf(stderr, "insn_count: hist needs a range below 64 MiB\n");
+            return -1;
+        }
+        hist_len = (size_t)((range_hi - range_lo + 1u) >> 1);
+        hist = calloc(hist_len, sizeof *hist);
+        if (hist == NULL) {
+            return -1;
+        }
     }
     qemu_plugin_register_vcpu_tb_trans_cb(id, on_tb_trans);
     qemu_plugin_register_atexit_cb(id, on_exit, NULL);

@@ -40,8 +40,8 @@
  * analytic bound for that domain 54 LSB (the test computes it from the quantised coefficients:
  * block-scaled coefficients are exact to 2^-26 absolute, times full-scale velocities); one LSB
  * of V is 24 V / 2^31 = 1.1e-8 V, so the whole error is below 1 uV.
- * Cost (Cortex-M4, -O2, counted under qemu): tau_fblin_coords 99 + tau_trig_sincos 56,
- * tau_fblin_output 53-57, tau_fblin_fs_law 29 instructions.
+ * Cost (Cortex-M4, -O2, counted under qemu by `make bench-fw`): tau_fblin_coords 99 +
+ * tau_trig_sincos 55 + tau_fblin_output 57 = 211 instructions per step; tau_fblin_fs_law 29.
  * Overflow: z1 and z2 saturate to Q31 (the angle uses the exact sum, so sin/cos stay right)
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z1/Z2; z3, z4 saturate to Q31
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z3/Z4; V is clamped to +-v_max with

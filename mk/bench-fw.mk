@@ -22,7 +22,7 @@ $(INSN_PLUGIN): tools/qemu-insn-count/insn_count.c
 $(BX_BENCH_NATIVE): $(call objs,native,$(BX_BENCH_SRCS)) $(BUILD)/native/libtau.a
 	@$(if $(Q),echo "  LD [native] $@";)
 	$(Q)$(CC) $(call objs,native,$(BX_BENCH_SRCS)) $(BUILD)/native/libtau.a -lm -o $@
-$(call objs,native,$(BX_BENCH_SRCS)): native_CFLAGS += -I$(BF_BX_DIR) -I$(BUILD)/bitexact
+$(call objs,native,$(BX_BENCH_SRCS)): native_CFLAGS += -I$(BF_BX_DIR) -I$(BUILD)/cortex-m4/gen
 
 .PHONY: insn-count-check bench-fw
 

@@ -17,9 +17,9 @@
  *   V = output(u, ff). The chain glue sits in the counted range, so `make bench` counts the whole
  *   law as the control loop runs it.
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_fblin)
+#if defined(TAU_HAVE_tau_fblin)
 #include "bx_case.h"
 #include "tau/tau_fblin.h"
 
@@ -75,7 +75,7 @@ static void fblin_step(void *state, const int32_t *in, int32_t *out)
 
 const bx_case_t bx_case_fblin = {"fblin", 33, 10, 8, fblin_init, fblin_step};
 
-#if defined(BX_HAVE_tau_pr)
+#if defined(TAU_HAVE_tau_pr)
 #include "tau/tau_pr.h"
 
 #if defined(__ARM_FEATURE_DSP)

@@ -20,11 +20,11 @@
  *   u_raw, u, pos[0], vel[0], seq, request errors (commit | setpoint << 8 | telemetry << 16,
  *   each as -err), actuator writes this tick
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
 /* tau_loop links every controller, so the case waits for all of them. */
-#if defined(BX_HAVE_tau_loop) && defined(BX_HAVE_tau_pd) && defined(BX_HAVE_tau_pr) && \
-    defined(BX_HAVE_tau_pid_tdf) && defined(BX_HAVE_tau_receptance) && defined(BX_HAVE_tau_vel)
+#if defined(TAU_HAVE_tau_loop) && defined(TAU_HAVE_tau_pd) && defined(TAU_HAVE_tau_pr) && \
+    defined(TAU_HAVE_tau_pid_tdf) && defined(TAU_HAVE_tau_receptance) && defined(TAU_HAVE_tau_vel)
 #include "bx_case.h"
 #include "bx_hal.h"
 #include "tau/tau_loop.h"

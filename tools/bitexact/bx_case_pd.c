@@ -6,9 +6,9 @@
  * in (2):  x, v
  * out (3): u, status, set_cfg error (0 except at the switch step)
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_pd)
+#if defined(TAU_HAVE_tau_pd)
 #include "bx_case.h"
 #include "tau/tau_pd.h"
 

@@ -6,9 +6,9 @@
  * in (2):  r, y
  * out (3): u, status, set_cfg error
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_pid_tdf)
+#if defined(TAU_HAVE_tau_pid_tdf)
 #include "bx_case.h"
 #include "tau/tau_pid_tdf.h"
 

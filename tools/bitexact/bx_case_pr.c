@@ -8,9 +8,9 @@
  * in (8):  x[0..7] (the first n_states are used)
  * out (3): u, status, set_cfg error
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_pr)
+#if defined(TAU_HAVE_tau_pr)
 #include "bx_case.h"
 #include "tau/tau_pr.h"
 

@@ -5,9 +5,9 @@
  * in (17): q[0..7], qd[0..7], u_ff
  * out (3): u, status, set_cfg error
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_receptance)
+#if defined(TAU_HAVE_tau_receptance)
 #include "bx_case.h"
 #include "tau/tau_receptance.h"
 

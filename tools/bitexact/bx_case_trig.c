@@ -5,9 +5,9 @@
  *          when x_flags & 1 (so |x| <= 2^32, the documented range); the shift is taken mod 63
  * out (5): sin, cos (from tau_trig_sincos), tau_trig_sin, tau_trig_cos, tau_trig_angle_from(x, g)
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_trig)
+#if defined(TAU_HAVE_tau_trig)
 #include "bx_case.h"
 #include "tau/tau_trig.h"
 

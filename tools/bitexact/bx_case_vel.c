@@ -5,9 +5,9 @@
  * in (1):  count
  * out (3): v, status, set_cfg error
  */
-#include "bx_have.h"
+#include "tau_modules.h"
 
-#if defined(BX_HAVE_tau_vel)
+#if defined(TAU_HAVE_tau_vel)
 #include "bx_case.h"
 #include "tau/tau_vel.h"
 

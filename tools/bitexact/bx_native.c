@@ -9,10 +9,10 @@
 #include <string.h>
 
 #include "bx_case.h"
-#include "bx_have.h"
+#include "tau_modules.h"
 #include "bx_runner.h"
 
-#if defined(BX_HAVE_tau_fblin)
+#if defined(TAU_HAVE_tau_fblin)
 #include "tau/tau_fblin.h"
 
 /* The 25 tau_fblin_cfg_t words (12 gains as m s, then v_max) of the Section 6.1 plant at the
@@ -75,7 +75,7 @@ int main(int argc, char **argv)
         bx_list(&io);
         return 0;
     }
-#if defined(BX_HAVE_tau_fblin)
+#if defined(TAU_HAVE_tau_fblin)
     if (argc == 3 && strcmp(argv[1], "--fblin-default") == 0) {
         return print_fblin_default(strtod(argv[2], NULL));
     }

@@ -13,15 +13,21 @@
 
 #include "board.h"
 #include "m4_core.h"
-#include "tau/tau_can.h"
 #include "tau/tau_hal.h"
 #include "tau/tau_loop.h"
+#include "tau_modules.h" /* generated: which firmware/src modules exist */
+
+#if defined(TAU_HAVE_tau_can)
+#include "tau/tau_can.h"
+#endif
 
 static tau_loop_t loop;
 static tau_loop_cfg_t loop_cfg;
 static int32_t delay_buf[TAU_LOOP_N_DELAY][BOARD_DELAY_CAPACITY];
+#if defined(TAU_HAVE_tau_can)
 static tau_can_t can;
 static tau_can_cfg_t can_cfg;
+#endif
 
 void board_control_tick(void)
 {
@@ -51,16 +57,20 @@ int main(void)
     if (tau_loop_init(&loop, &loop_cfg, &storage) != TAU_OK) {
         halt();
     }
+#if defined(TAU_HAVE_tau_can)
     tau_can_cfg_default(&can_cfg, BOARD_CAN_NODE, BOARD_LOOP_PERIOD_US);
     if (tau_can_init(&can, &can_cfg, &loop) != TAU_OK) {
         halt();
     }
+#endif
     tau_hal_fault_set(false);
     if (tau_hal_timer_start(BOARD_LOOP_PERIOD_US) != TAU_OK) {
         halt();
     }
     for (;;) {
+#if defined(TAU_HAVE_tau_can)
         tau_can_poll(&can);
+#endif
         tau_hal_led_set((tau_loop_faults(&loop) != 0u) ? 2u : 1u);
         m4_wfi(); /* woken by the next tick or CAN frame */
     }

@@ -101,6 +101,21 @@ static inline bool tau_ctl_below(int64_t acc, int64_t t_base, int64_t t_lo)
     return acc + t_base < t_lo; /* the true accumulator, |.| < 2^63 */
 }
 
+/* acc + a·b (64-bit, exact, wrapping like the SMLAL instruction; callers keep |acc| < 2^63).
+ * GCC sometimes expands a widening product of a value it knows came from a 64-bit one into a
+ * 64x64 multiply (three instructions more); on Thumb-2 the instruction is written out. */
+static inline int64_t tau_ctl_smlal(int64_t acc, int32_t a, int32_t b)
+{
+#if defined(__thumb2__) || (defined(__ARM_ARCH) && __ARM_ARCH >= 6 && defined(__arm__))
+    uint32_t lo = (uint32_t)(uint64_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
+    return (int64_t)(((uint64_t)hi << 32) | lo);
+#else
+    return (int64_t)((uint64_t)acc + (uint64_t)((int64_t)a * b));
+#endif
+}
+
 /* a - b saturated to Q31 (QSUB on cores with the DSP extension; same result everywhere). */
 static inline int32_t tau_ctl_qsub(int32_t a, int32_t b)
 {

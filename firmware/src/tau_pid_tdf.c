@@ -103,8 +103,9 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
         }
         int di = si - S;
         if (di < 2) {
-            m = tau_i64_shr_round(m, (unsigned)(2 - di)); /* >= 2^28: 29+ bits */
-            di = 2;
+            /* ki >= 2^(29-S): its mantissa on the integrator's grid, ki·2^(S+2), would not fit
+             * 31 bits (a per-sample integral gain above 1/4 of the largest proportional one) */
+            return TAU_ERR_RANGE;
         }
         if (di > 32) {
             return TAU_ERR_RANGE; /* ki below 2^-(s+2): beyond the integrator's resolution */
@@ -230,10 +231,9 @@ tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
 static inline int64_t add_integral(int64_t acc, int64_t isum, uint32_t m_i)
 {
     uint32_t lo = (uint32_t)(uint64_t)isum;
-    int32_t hi = (int32_t)(isum >> 32);
+    int32_t hi = (int32_t)(uint32_t)((uint64_t)isum >> 32);
     acc += (int64_t)(((uint64_t)lo * m_i) >> 32); /* UMULL */
-    acc += (int64_t)hi * (int32_t)m_i;             /* SMLAL; m_i < 2^31 */
-    return acc;
+    return tau_ctl_smlal(acc, hi, (int32_t)m_i);   /* m_i < 2^31 */
 }
 
 /* Integrator bound (rare): clamp isum to ±isum_lim. */
@@ -329,7 +329,13 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
         /* df += β·(d − df), state kept in Q31.31 so there is no dead band. */
         int64_t f = c->dfilt + (int64_t)TAU_CTL_QSUB(dl, c->df, qf) * c->d_beta;
         c->dfilt = f;
-        df = tau_sat_q31((f + ((int64_t)1 << 30)) >> 31);
+        /* f/2^31 stays within [−2^31 − 0.5, 2^31 − 0.5] (a convex combination of the inputs
+         * and the ±0.5 rounding feedback), so only the top can round out of range. */
+        int64_t fr = (f + ((int64_t)1 << 30)) >> 31;
+        if (fr == ((int64_t)1 << 31)) {
+            fr = INT32_MAX;
+        }
+        df = (int32_t)fr;
     }
     c->df = df;
     TAU_CTL_Q_READ(qf);
@@ -337,13 +343,14 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
     int32_t alpha_d = tau_ctl_delay_step(&c->delay, alpha, &st);
     /* Exact: |acc| < 1.6·2^62 (mantissa sum < 2^31, |integral|, |bias| <= 2^(32+s), s <= 28). */
     int64_t isum = c->isum;
-    int64_t acc = c->acc0 + (int64_t)alpha * c->m_p + (int64_t)df * c->m_d +
-                  (int64_t)alpha_d * c->m_0;
+    int64_t acc = tau_ctl_smlal(c->acc0, alpha, c->m_p);
+    acc = tau_ctl_smlal(acc, df, c->m_d);
+    acc = tau_ctl_smlal(acc, alpha_d, c->m_0);
     acc = add_integral(acc, isum, c->m_i);
     int32_t u;
     if (tau_ctl_in_range(acc, c->span)) {
         u = tau_ctl_shift(acc, c->mul, c->sh, c->base);
-        isum += (int64_t)alpha * c->pk; /* forward Euler: I[n+1] = I[n] − ki·α[n] */
+        isum = tau_ctl_smlal(isum, alpha, c->pk); /* forward Euler: I[n+1] = I[n] − ki·α[n] */
         if (isum_out(isum, c->ihi)) {
             int64_t cl = isum_clamp(c, isum);
             if (cl != isum) {

@@ -533,6 +533,11 @@ static void test_pid_tdf_rejects_bad_configs_with_their_error_codes(void **state
     bad.ki = gain(1 << 30, 62); /* 2^-32: below the integrator's resolution on s = 27 */
     assert_int_equal(tau_pid_tdf_init(&c, &bad, buf, 64), TAU_ERR_RANGE);
     bad = ok;
+    bad.ki = gain(1 << 30, 26); /* ki = 16 per sample: above 2^(29-27) = 4 */
+    assert_int_equal(tau_pid_tdf_init(&c, &bad, buf, 64), TAU_ERR_RANGE);
+    bad.ki = gain(1 << 30, 29); /* ki = 2: inside the window, exact */
+    assert_int_equal(tau_pid_tdf_init(&c, &bad, buf, 64), TAU_OK);
+    bad = ok;
     bad.ki = gain(INT32_MIN, 30);
     assert_int_equal(tau_pid_tdf_init(&c, &bad, buf, 64), TAU_ERR_RANGE);
     assert_int_equal(tau_pid_tdf_set_cfg(NULL, &ok), TAU_ERR_NULL);

@@ -27,8 +27,8 @@
  *   bits (s − s_d <= 30); a kd smaller than the grid is rounded onto it.
  *   Integral: the integrator holds Σα·2^k exactly (int64, never rounded) and the term
  *   ki·Σα is formed exactly from a 96-bit product each step, so ki keeps 31 significant bits
- *   for any per-sample ki from 2^-(s+2) up to the proportional gains' scale (s_i − s in [2, 32]
- *   after normalisation; a larger ki is rounded to 29+ bits, a smaller one is rejected).
+ *   for any per-sample ki in [2^-(s+2), 2^(29−s)) (s_i − s in [2, 32] after exact
+ *   normalisation to |m| in [2^30, 2^31)); a ki outside that window is rejected (TAU_ERR_RANGE).
  *   Every nonzero gain must keep >= 24 significant bits (TAU_ERR_RANGE otherwise).
  *   Ranges: the integral term is limited to ±2 output full scales (TAU_STATUS_SAT_INT).
  *   The output is the exact sum rounded half up once and clamped: error <= 0.5 LSB plus the
@@ -114,8 +114,8 @@ typedef struct {
 /* Initialise over the caller-owned delay buffer buf[capacity] (power of two). Integrator,
  * filter and history are 0; the first step after init/reset has d = 0.
  * Errors (c unchanged): TAU_ERR_NULL; TAU_ERR_CAPACITY; TAU_ERR_RANGE (delay > capacity − 1,
- * a gain shift out of range, < 24 significant bits, kd more than 2^30 above the grid, ki too small
- * for the grid, u_min > u_max, d_beta <= 0, kb < 0); TAU_ERR_CONFIG (unknown aw). */
+ * a gain shift out of range, < 24 significant bits, kd more than 2^30 above the grid, ki outside
+ * [2^-(s+2), 2^(29−s)), u_min > u_max, d_beta <= 0, kb < 0); TAU_ERR_CONFIG (unknown aw). */
 tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32_t *buf,
                            uint32_t capacity);
 

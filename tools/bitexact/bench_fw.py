@@ -58,6 +58,8 @@ BENCHES = [
     Bench("tau_pd_tanh", "pd", ("tau_pd.o",), ("tau_pd_step", "tau_pd_tanh"), True),
     Bench("tau_pr", "pr", ("tau_pr.o",), ("tau_pr_step",), True),
     Bench("tau_pid_tdf", "pid_tdf", ("tau_pid_tdf.o",), ("tau_pid_tdf_step",), True),
+    # the same without the derivative filter (beta = 1): how much of the step the filter costs
+    Bench("tau_pid_tdf_nofilter", "pid_tdf", ("tau_pid_tdf.o",), ("tau_pid_tdf_step",), True),
     Bench("tau_receptance", "receptance", ("tau_receptance.o",), ("tau_receptance_step",), True),
     Bench("tau_fblin+tau_pr", "fblin_pr", ("tau_fblin.o", "tau_pr.o", "tau_trig.o"),
           ("tau_fblin_coords", "tau_fblin_output", "tau_pr_step", "tau_trig_sincos",
@@ -93,8 +95,9 @@ def _params(b: Bench, delay: int, cap: int) -> list[int]:
         kp, kd, k0 = 0.5, 2.0, 0.3  # kd per sample
         g = pg([kp, kd, k0])
         ki = pg([0.001])
+        beta = I32_MAX if b.name.endswith("nofilter") else q31(0.2)
         return bxvec._pid_params(g[0:2], g[2:4], ki, g[4:6], delay, -q31(0.99), q31(0.99),
-                                 q31(0.2), 0, 0, cap, [NEVER, 1, 1])
+                                 beta, 0, 0, cap, [NEVER, 1, 1])
     if b.kind == "receptance":
         g = pg([0.3, -0.2, 0.5, 0.4])
         return bxvec._rec_params(2, g[0:4], g[4:8], delay, delay, -q31(0.99), q31(0.99), cap,

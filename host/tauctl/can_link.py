@@ -59,6 +59,9 @@ DBC_PATH = Path(
 )
 CMD_BITS = 5
 _CMD_MASK = (1 << CMD_BITS) - 1
+#: Longest time the driver takes to handle a frame, as the host sees it [s] (one control period
+#: natively; generous for a TCG VM): see CanLink.settle.
+SETTLE_S = 0.05
 _Q31 = float(1 << 31)
 
 #: TAU_LOOP_FAULT_* bit names (Heartbeat.Faults), bit 0 first (firmware/include/tau/tau_loop.h).
@@ -245,8 +248,9 @@ class _Part:
     t: float
 
 
-def decode(msg: can.Message) -> Heartbeat | Rejection | _Part | None:
-    """Decode a frame the driver sends; None for anything else (other protocols, commands)."""
+def decode(msg: can.Message, t: float | None = None) -> Heartbeat | Rejection | _Part | None:
+    """Decode a frame the driver sends; None for anything else (other protocols, commands).
+    t is the receive time stored in the result (default: now, time.monotonic)."""
     if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
         return None
     node, cmd = split_id(msg.arbitration_id)
@@ -257,7 +261,7 @@ def decode(msg: can.Message) -> Heartbeat | Rejection | _Part | None:
     if "Driver" not in m.senders or len(msg.data) != m.length:
         return None
     raw = m.decode(bytes(msg.data), decode_choices=False, scaling=False)
-    t = msg.timestamp or time.monotonic()
+    t = time.monotonic() if t is None else t
     if m.name == "Heartbeat":
         return Heartbeat(node, raw["Faults"], STATES.get(raw["State"], str(raw["State"])),
                          CONTROLLERS.get(raw["Controller"], str(raw["Controller"])),
@@ -344,6 +348,7 @@ class CanLink:
         self.rejections: list[Rejection] = []
         self.heartbeat: Heartbeat | None = None
         self.assembler = TelemetryAssembler(self.node)
+        self.last_send = time.monotonic()
 
     @classmethod
     def open(cls, interface: str, channel: str, node: int = 0, **kwargs) -> CanLink:
@@ -355,6 +360,16 @@ class CanLink:
             self.bus.send(msg, timeout=0.2)
         except (can.CanError, OSError) as exc:
             raise LinkError(f"CAN send failed: {exc}") from exc
+        self.last_send = time.monotonic()
+
+    def settle(self, timeout: float = 1.0, latency: float = SETTLE_S,
+               every: tuple[float, Callable[[], None]] | None = None) -> Heartbeat:
+        """Wait until the driver has handled everything sent so far: the first heartbeat received
+        `latency` s after the last command (the driver answers a bad frame at once, so its Error
+        frame arrives before that heartbeat). Keep-alive frames sent by `every` while waiting
+        do not move the mark. Returns the heartbeat."""
+        mark = self.last_send + latency
+        return self.wait_heartbeat(timeout + latency, after=mark, every=every)
 
     def send_message(self, message: str, raw: dict[str, int] | None = None) -> None:
         self.send(encode(self.node, message, raw))
@@ -449,19 +464,23 @@ class CanLink:
                 return
 
     def wait_heartbeat(self, timeout: float = 1.0,
-                       pred: Callable[[Heartbeat], bool] | None = None) -> Heartbeat:
-        """The next heartbeat (satisfying pred); LinkError on timeout."""
+                       pred: Callable[[Heartbeat], bool] | None = None,
+                       after: float | None = None,
+                       every: tuple[float, Callable[[], None]] | None = None) -> Heartbeat:
+        """The next heartbeat (satisfying pred, received at or after time.monotonic() `after`);
+        LinkError on timeout. `every` as in :meth:`run` (a keep-alive while waiting)."""
         got: list[Heartbeat] = []
 
         def on(item):
-            if isinstance(item, Heartbeat) and (pred is None or pred(item)):
+            if (isinstance(item, Heartbeat) and (pred is None or pred(item)) and
+                    (after is None or item.t >= after)):
                 got.append(item)
                 return True
             return None
 
-        self.run(timeout, on)
+        self.run(timeout, on, every)
         if not got:
-            what = "a heartbeat" if pred is None else "a heartbeat in the expected state"
+            what = "heartbeat" if pred is None else "heartbeat in the expected state"
             last = f" (last: {self.heartbeat})" if self.heartbeat else ""
             raise LinkError(f"no {what} from node {self.node} within {timeout:g} s{last}")
         return got[0]
@@ -477,6 +496,29 @@ class CanLink:
 
         self.run(duration, on, every)
         return out
+
+    def drain(self, limit: int = 100000) -> int:
+        """Handle every frame already received (heartbeats, rejections, telemetry), without
+        waiting; returns how many were read. Use before sampling what happens from now on."""
+        n = 0
+        while n < limit:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                raise LinkError(f"CAN receive failed: {exc}") from exc
+            if msg is None:
+                break
+            n += 1
+            item = decode(msg)
+            if item is None or item.node != self.node:
+                continue
+            if isinstance(item, Heartbeat):
+                self.heartbeat = item
+            elif isinstance(item, Rejection):
+                self.rejections.append(item)
+            else:
+                self.assembler.push(item)
+        return n
 
     def take_rejections(self) -> list[Rejection]:
         r, self.rejections = self.rejections, []
@@ -494,3 +536,33 @@ class CanLink:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# --------------------------------------------------------------------------- documentation
+
+
+def message_table() -> str:
+    """The Markdown message table of docs/can.md, rendered from the DBC (a test keeps them equal)."""
+    db = database()
+    rows = ["| cmd | message | from | DLC | signal | bits | type | scale | range | unit |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        head = f"| 0x{m.frame_id:02x} | {m.name} | {'/'.join(m.senders).lower()} | {m.length} "
+        if not m.signals:
+            rows.append(head + "| — | | | | | |")
+            continue
+        for i, s in enumerate(m.signals):
+            typ = ("i" if s.is_signed else "u") + str(s.length)
+            scale = "2^-31" if s.scale == 2.0**-31 else f"{s.scale:g}"
+            if s.scale == 2.0**-31:
+                rng = f"{round(s.minimum * 2**31)}..{round(s.maximum * 2**31)} raw"
+            else:
+                rng = f"{int(s.minimum)}..{int(s.maximum)}"
+            if s.choices and len(s.choices) <= 8:
+                rng += " (" + ", ".join(f"{int(k)} {v}" for k, v in sorted(s.choices.items())) + ")"
+            elif s.choices:
+                rng += " (parameter table)"
+            cells = head if i == 0 else "| | | | "
+            rows.append(cells + f"| {s.name} | {s.start}..{s.start + s.length - 1} | {typ} | "
+                        f"{scale} | {rng} | {s.unit or ''} |")
+    return "\n".join(rows) + "\n"

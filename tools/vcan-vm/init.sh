@@ -36,6 +36,7 @@ chroot /host /usr/bin/env -i PATH=/usr/local/bin:/usr/bin:/bin HOME=/tmp LANG=C.
     PYTHONDONTWRITEBYTECODE=1 TAUCTL_VCAN=vcan0 /bin/sh "$tauvm_out/cmd.sh" \
     > "/host$tauvm_out/guest.log" 2>&1
 echo $? > "/host$tauvm_out/rc"
+cut -d' ' -f1 /proc/uptime > "/host$tauvm_out/end_s"
 sync
 umount "/host$tauvm_out"
 poweroff -f

@@ -244,6 +244,8 @@ def run(command: list[str], timeout: float, keep: bool, smp: int, mem: int) -> i
         rc_file = out / "rc"
         boot_file = out / "boot_s"
         boot = boot_file.read_text().strip() if boot_file.exists() else "?"
+        end_file = out / "end_s"
+        end = end_file.read_text().strip() if end_file.exists() else "?"
         if timed_out or not rc_file.exists():
             console = (out / "console.log").read_text(errors="replace") if (
                 out / "console.log").exists() else ""
@@ -254,7 +256,7 @@ def run(command: list[str], timeout: float, keep: bool, smp: int, mem: int) -> i
             return 124 if timed_out else 1
         rc = int(rc_file.read_text().strip() or "1")
         log(f"guest exit {rc}; prepare {t_prep:.1f} s, VM {t_vm:.1f} s "
-            f"(guest uptime at command start {boot} s)")
+            f"(guest uptime: command start {boot} s, end {end} s)")
         return rc
     finally:
         if keep:

@@ -131,8 +131,10 @@ tau_q31_t tau_receptance_step(tau_receptance_t *c, const tau_q31_t *q, const tau
     uint32_t n = c->n;
     /* Exact: per path |acc| < 1.875·2^62 (mantissa-sum rule). */
     if (n == 2u) {
-        af += (int64_t)qd[0] * c->mf[0] + (int64_t)qd[1] * c->mf[1];
-        ag += (int64_t)q[0] * c->mg[0] + (int64_t)q[1] * c->mg[1];
+        af += (int64_t)qd[0] * c->mf[0];
+        af += (int64_t)qd[1] * c->mf[1];
+        ag += (int64_t)q[0] * c->mg[0];
+        ag += (int64_t)q[1] * c->mg[1];
     } else {
         for (uint32_t i = 0; i < n; i++) {
             af += (int64_t)qd[i] * c->mf[i];
@@ -141,17 +143,17 @@ tau_q31_t tau_receptance_step(tau_receptance_t *c, const tau_q31_t *q, const tau
     }
     int32_t pf = tau_ctl_delay_step(&c->line_f, path_narrow(c, af, &st), &st);
     int32_t pg = tau_ctl_delay_step(&c->line_g, path_narrow(c, ag, &st), &st);
-    uint32_t qf = 0;
-    TAU_CTL_Q_CLEAR();
-    int32_t u = TAU_CTL_QADD(TAU_CTL_QADD(pf, pg, qf), u_ff, qf);
-    TAU_CTL_Q_READ(qf);
-    st |= qf << 1; /* TAU_STATUS_SAT_ACC */
-    if (u > c->u_max) {
+    /* the exact sum of the delayed partial sums and the feed-forward, clamped */
+    int64_t sum = (int64_t)pf + pg + u_ff;
+    int32_t u;
+    if (sum > c->u_max) {
         u = c->u_max;
         st |= TAU_STATUS_SAT_OUT;
-    } else if (u < c->u_min) {
+    } else if (sum < c->u_min) {
         u = c->u_min;
         st |= TAU_STATUS_SAT_OUT;
+    } else {
+        u = (int32_t)sum;
     }
     c->status = st;
     return u;

@@ -85,7 +85,7 @@ static double run_vs_ref(const tau_receptance_cfg_t *cfg, uint32_t cap, int step
         hg[head] = sat1(sg);
         double df = ((uint32_t)n >= cfg->delay_f) ? hf[(head + H - cfg->delay_f) % H] : 0.0;
         double dg = ((uint32_t)n >= cfg->delay_g) ? hg[(head + H - cfg->delay_g) % H] : 0.0;
-        double u = sat1(sat1(df + dg) + q2d(uff));
+        double u = df + dg + q2d(uff); /* exact sum, then the clamp */
         u = fmin(fmax(u, q2d(cfg->u_min)), q2d(cfg->u_max));
         int32_t uf = tau_receptance_step(&c, qs, qds, uff);
         double err = fabs((double)uf - u * 2147483648.0);

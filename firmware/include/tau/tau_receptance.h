@@ -3,7 +3,8 @@
  *
  *     u(t) = fᵀ·q̇(t−τf) + gᵀ·q(t−τg) + u_ff(t)
  *
- * Sampled: u[n] = clamp( (fᵀq̇)[n−Nf] + (gᵀq)[n−Ng] + u_ff[n], u_min, u_max ).
+ * Sampled: u[n] = clamp( (fᵀq̇)[n−Nf] + (gᵀq)[n−Ng] + u_ff[n], u_min, u_max ), the sum of the
+ * three Q31 terms exact (no intermediate saturation).
  * The gains are constant, so each path delays its scalar partial sum (one line per path,
  * whatever the number of coordinates): two caller-owned lines of capacity > Nf and > Ng.
  *
@@ -13,11 +14,11 @@
  * are each below TAU_RECEPTANCE_MANT_SUM_MAX); a smaller gain is rounded onto that grid and must
  * keep >= 24 significant bits (|m| >= 2^23), else TAU_ERR_RANGE. Each path's sum is exact in
  * 64 bits, rounded half up once to Q31 and saturated (TAU_STATUS_SAT_ACC) before its delay line;
- * the output is the saturating sum of the two delayed partial sums and u_ff, clamped.
+ * the output is the exact sum of the two delayed partial sums and u_ff, clamped.
  * Error against the exact law: <= 1 LSB (two 0.5 LSB roundings) while no path saturates.
  *
  * Status bits (tau_receptance_t.status, last step): TAU_STATUS_SAT_OUT (u clamped),
- * TAU_STATUS_SAT_ACC (a path sum or the total saturated to Q31), TAU_STATUS_DELAY_FILL (a path
+ * TAU_STATUS_SAT_ACC (a path sum saturated to Q31), TAU_STATUS_DELAY_FILL (a path
  * still reads pre-fill history, 0).
  */
 #ifndef TAU_RECEPTANCE_H

@@ -72,3 +72,47 @@ test-can: $(SETUP_STAMP) $(CAN_DRIVER) lcm-gen
 	  tests/host/test_can_vcan.py
 
 TEST_STEPS += test-can
+
+# ---------------------------------------------------------------- libFuzzer: the frame handler
+# tests/fuzz/fuzz_tau_can.c drives tau_can on the real tau_loop (all firmware/src + the generated
+# codec) with ASan and UBSan; UBSan must not recover, or it only warns and the fuzzer goes on.
+FUZZ_CC ?= clang-14
+FUZZ_FLAGS := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
+FUZZ_DIR := $(BUILD)/fuzz
+FUZZ_CAN := $(FUZZ_DIR)/fuzz_tau_can
+FUZZ_CORPUS := tests/fuzz/corpus/can
+FUZZ_SECONDS ?= 300
+FUZZ_TEST_SECONDS ?= 30
+
+$(FUZZ_CAN): tests/fuzz/fuzz_tau_can.c $(FW_SRCS) $(CAN_GEN_SRC) | gen-c
+	@mkdir -p $(@D)
+	@$(if $(Q),echo "  FUZZ-LD $@";)
+	$(Q)$(FUZZ_CC) $(CSTD) $(WARN) $(INCS) $(FUZZ_FLAGS) -MMD -MP -MF $@.d $(filter %.c,$^) -o $@
+-include $(FUZZ_CAN).d
+
+.PHONY: fuzz fuzz-test fuzz-merge
+## fuzz: fuzz the CAN frame handler for FUZZ_SECONDS (default 300) into build/fuzz/corpus-can
+fuzz: $(FUZZ_CAN)
+	@mkdir -p $(FUZZ_DIR)/corpus-can $(FUZZ_DIR)/artifacts
+	$(Q)cp -n $(FUZZ_CORPUS)/* $(FUZZ_DIR)/corpus-can/ 2>/dev/null || true
+	$(Q)$(FUZZ_CAN) -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+	  -artifact_prefix=$(FUZZ_DIR)/artifacts/ $(FUZZ_DIR)/corpus-can 2>&1 | \
+	  grep -E '^stat::|ERROR|SUMMARY|crash-|Test unit written|^Done' | tail -12
+
+## fuzz-test: replay the saved corpus, then fuzz FUZZ_TEST_SECONDS (default 30) (in make test)
+fuzz-test: $(FUZZ_CAN)
+	@mkdir -p $(FUZZ_DIR)/artifacts
+	$(Q)n=$$(ls $(FUZZ_CORPUS) | wc -l); out=$$($(FUZZ_CAN) $(FUZZ_CORPUS)/* 2>&1); rc=$$?; \
+	  echo "  fuzz-test: saved corpus: $$(grep -c '^Executed' <<<"$$out") of $$n inputs ran clean"; \
+	  if [ $$rc -ne 0 ]; then echo "$$out" | tail -30; exit $$rc; fi
+	$(Q)set -o pipefail; tmp=$$(mktemp -d $(FUZZ_DIR)/run.XXXXXX) && cp $(FUZZ_CORPUS)/* $$tmp/ && \
+	  $(FUZZ_CAN) -max_total_time=$(FUZZ_TEST_SECONDS) -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZ_DIR)/artifacts/ $$tmp 2>&1 | \
+	    grep -E '^Done|stat::peak_rss|ERROR|SUMMARY|crash-|Test unit written' \
+	    | sed 's/^/  fuzz-test: /'; rc=$$?; rm -rf $$tmp; exit $$rc
+
+## fuzz-merge: minimise build/fuzz/corpus-can into the saved corpus tests/fuzz/corpus/can
+fuzz-merge: $(FUZZ_CAN)
+	$(Q)$(FUZZ_CAN) -merge=1 $(FUZZ_CORPUS) $(FUZZ_DIR)/corpus-can 2>&1 | grep -E 'MERGE-OUTER: [0-9]+ new' || true
+
+TEST_STEPS += fuzz-test

@@ -2,10 +2,10 @@
 
 The native library ``build/native/libtausim.so`` (``make sim-lib``; built here on demand) holds
 the plant models and the sampled-data runner (``sim/``), the firmware (``firmware/src``) and the
-simulator HAL (``firmware/port/native``). :func:`simulate` turns a :class:`~tauctl.scenario.Scenario`
-into one ``tausim_job_t`` -- plant parameters, initial state, loop settings, and a
-``tau_loop_cfg_t`` with the gains in firmware formats -- runs it, and returns the rows as a
-:class:`SimResult`. Nothing is simulated in Python.
+simulator HAL (``firmware/port/native``). :func:`simulate` turns a scenario
+(:class:`~tauctl.scenario.Scenario`) into one ``tausim_job_t`` -- plant parameters, initial
+state, loop settings, and a ``tau_loop_cfg_t`` with the gains in firmware formats -- runs it,
+and returns the rows as a :class:`SimResult`. Nothing is simulated in Python.
 
 Gains, delays and full scales come from :mod:`tauctl.quantize` when it provides
 ``loop_config``; until then a local conversion with ``tau_gain_from_double`` semantics is used
@@ -175,9 +175,7 @@ class _FlexibleJoint(C.Structure):
 
 
 class _MotionStage(C.Structure):
-    _fields_ = [
-        (n, _D) for n in ("mt", "sigma0", "sigma1", "sigma2", "fc", "fs", "a_t", "u_max")
-    ]
+    _fields_ = [(n, _D) for n in ("mt", "sigma0", "sigma1", "sigma2", "fc", "fs", "a_t", "u_max")]
 
 
 _ARM_FIELDS = (
@@ -330,9 +328,23 @@ _MIRRORS: dict[str, type[C.Structure]] = {
 }
 
 # ----------------------------------------------------------------------------- constants (C)
-_PLANT_KIND = {"two_mass": 0, "flexible_joint": 1, "motion_stage": 2, "two_link_arm": 3, "linear": 4}
+_PLANT_KIND = {
+    "two_mass": 0,
+    "flexible_joint": 1,
+    "motion_stage": 2,
+    "two_link_arm": 3,
+    "linear": 4,
+}
 _REF_KIND = {"none": 0, "step": 1, "square": 2, "rest_to_rest": 3, "ramp": 4}
-_LOOP_KIND = {"none": 0, "pd": 1, "pr": 2, "pid_tdf": 3, "fblin_pr": 4, "fblin_fs": 5, "receptance": 6}
+_LOOP_KIND = {
+    "none": 0,
+    "pd": 1,
+    "pr": 2,
+    "pid_tdf": 3,
+    "fblin_pr": 4,
+    "fblin_fs": 5,
+    "receptance": 6,
+}
 _CTRL_ZERO, _CTRL_FIRMWARE = 0, 1
 _RUN_OK, _RUN_DIVERGED, _RUN_CTRL_FAULT = 0, 1, 2
 _STAGES = {1: "plant parameters", 2: "run settings", 3: "firmware configuration"}
@@ -348,8 +360,11 @@ _Q31_MAX = 2**31 - 1
 _PD_SAT = {"clamp": 0, "tanh": 1}
 _PID_AW = {"conditional": 0, "backcalc": 1}
 _GAIN_ACC_SHIFT_MIN = 5
-_MANT_SUM_MAX = 3 << 30  # TAU_PD/PR/RECEPTANCE_MANT_SUM_MAX
-_PID_MANT_SUM_MAX = 1 << 31
+# The controllers' accumulator limits (firmware/include/tau/tau_{pd,pr,receptance,pid_tdf}.h):
+_MANT_SUM_MAX = 3 << 29  # TAU_PD/PR/RECEPTANCE_MANT_SUM_MAX (receptance: per path)
+_SHIFT_MAX = 59  # TAU_PD/PR/RECEPTANCE_SHIFT_MAX
+_PID_MANT_SUM_MAX = 1 << 31  # TAU_PID_TDF_MANT_SUM_MAX
+_PID_SHIFT_MAX = 28  # TAU_PID_TDF_SHIFT_MAX
 
 
 # ----------------------------------------------------------------------------- library
@@ -697,8 +712,14 @@ def _gain(lib: C.CDLL, v: float, name: str, s_min: int = 0) -> _Gain:
     return g
 
 
-def _common(values: Mapping[str, float], *, s_max: int = 62, s_min: int = _GAIN_ACC_SHIFT_MIN,
-            mant_sum_max: int = _MANT_SUM_MAX, min_bits: int = 24) -> dict[str, _Gain]:
+def _common(
+    values: Mapping[str, float],
+    *,
+    s_max: int = _SHIFT_MAX,
+    s_min: int = _GAIN_ACC_SHIFT_MIN,
+    mant_sum_max: int = _MANT_SUM_MAX,
+    min_bits: int = 24,
+) -> dict[str, _Gain]:
     nz = {k: v for k, v in values.items() if v != 0.0}
     if any(not math.isfinite(v) for v in values.values()):
         bad = next(k for k, v in values.items() if not math.isfinite(v))
@@ -742,11 +763,17 @@ def _samples(tau: float, rate: float, name: str) -> int:
     x = tau * rate
     k = int(math.ceil(x - 1e-9 * max(1.0, x)))
     if k > 65535:
-        raise QuantizationError(f"{name} = {tau:g} s is {k} periods (> 65535, the delay line limit)")
+        raise QuantizationError(
+            f"{name} = {tau:g} s is {k} periods (> 65535, the delay line limit)"
+        )
     return int(k)
 
 
 def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
+    return _local_loop_config_at(lib, scn, job, rate)
+
+
+def _local_loop_config_at(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
     pl, ctl = scn.plant, scn.controller
     assert pl is not None and ctl is not None
     kind = ctl.kind
@@ -801,10 +828,14 @@ def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> di
     else:
         base = max(amp, q0)
         if base == 0.0:
-            base = 1.0 if not rotary else math.pi
+            base = 0.5 if rotary else 0.125
         pos_fs_v = 2.0 ** math.ceil(math.log2(8.0 * base))  # >= 8x the expected excursion
         pos_fs = [pos_fs_v, pos_fs_v]
-        vel_fs = [pos_fs_v * rate / 4.0] * 2  # a quarter of full scale per period
+        # velocity full scale W = P w: range first (w = a quarter of the position full scale
+        # per period), lowered until the law's position and velocity gains fit the firmware's
+        # 24-bit rule together (all within 2^6 of each other)
+        w = _velocity_ratio(ctl, rate)
+        vel_fs = [pos_fs_v * w] * 2
     u_fs = _actuator_full_scale(scn, pos_fs, vel_fs)
 
     cpr = scn.sensor.encoder_cpr
@@ -875,9 +906,7 @@ def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> di
     if kind == "pd":
         P, W = pos_fs[channel], vel_fs[channel]
         Q = ctl["Q"]
-        g = _common(
-            {"pd.kp": ctl["kp"] * P / u_fs, "pd.kd": ctl["kd"] * W / u_fs}, s_max=62
-        )
+        g = _common({"pd.kp": ctl["kp"] * P / u_fs, "pd.kd": ctl["kd"] * W / u_fs})
         c.pd.kp, c.pd.kd = g["pd.kp"], g["pd.kd"]
         c.pd.q = _q31(Q / u_fs) if Q > 0 else _Q31_MAX
         # the computation delay (one period, hardware) comes on top of the delay line
@@ -895,6 +924,7 @@ def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> di
                 "pid.k0": ctl["K0"] * P / u_fs,
             },
             mant_sum_max=_PID_MANT_SUM_MAX,
+            s_max=_PID_SHIFT_MAX,
         )
         c.pid.kp, c.pid.kd, c.pid.k0 = g["pid.kp"], g["pid.kd"], g["pid.k0"]
         s0 = g["pid.kp"].s
@@ -931,9 +961,13 @@ def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> di
         c.pr.d[0].r = g["pr.r0"]
         c.pr.d[0].src = 0
         c.pr.d[0].delay = _samples(ctl["tau"], rate, "controller.tau")
-        c.pr.u_min, c.pr.u_max = (-_Q31_MAX, _Q31_MAX) if kind == "fblin_pr" else (
-            cfg.u_min,
-            cfg.u_max,
+        c.pr.u_min, c.pr.u_max = (
+            (-_Q31_MAX, _Q31_MAX)
+            if kind == "fblin_pr"
+            else (
+                cfg.u_min,
+                cfg.u_max,
+            )
         )
         fw["delay_samples"] = {"pr": c.pr.d[0].delay}
         fw["gains"] = {k: (v.m, v.s) for k, v in g.items()}
@@ -983,6 +1017,36 @@ def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> di
             "U": sc.out,
         }
     return fw
+
+
+def _gain_groups(ctl) -> tuple[list[float], list[float]]:
+    """|gains| of a law on positions and on velocities (those sharing one accumulator)."""
+    if ctl.kind == "pd":
+        return [abs(ctl["kp"])], [abs(ctl["kd"])]
+    if ctl.kind == "receptance":
+        return [abs(v) for v in ctl["g"]], [abs(v) for v in ctl["f"]]
+    if ctl.kind == "pr":
+        return [abs(ctl["kp"]), abs(ctl["kr"]), abs(ctl["alpha1"])], [abs(ctl["alpha2"])]
+    return [], []
+
+
+def _velocity_ratio(ctl, rate: float) -> float:
+    """W / P [1/s], a power of two: the largest <= rate/4 for which the position gains (times P)
+    and the velocity gains (times W) lie within 2^6 of each other, so that they keep the 24
+    significant bits the firmware requires at one common shift; rate/4 when no such ratio exists
+    (the quantization then names the gain that does not fit)."""
+    a, b = _gain_groups(ctl)
+    a = [v for v in a if v > 0]
+    b = [v for v in b if v > 0]
+    w = 2.0 ** math.floor(math.log2(rate / 4.0))
+    if not a or not b:
+        return w
+    for _ in range(40):
+        vals = a + [v * w for v in b]
+        if max(vals) / min(vals) <= 64.0:  # 2^6: room for the power-of-two shift grid
+            return w
+        w *= 0.5
+    return 2.0 ** math.floor(math.log2(rate / 4.0))
 
 
 def _actuator_full_scale(scn: Scenario, pos_fs: Sequence[float], vel_fs: Sequence[float]) -> float:
@@ -1053,7 +1117,9 @@ def simulate(
         When the library cannot be built or loaded, or rejects the job.
     """
     if scn.kind != "closed_loop" or scn.plant is None:
-        raise ScenarioError("plant", "a closed-loop scenario for tauctl sim (this one is a bare DDE)")
+        raise ScenarioError(
+            "plant", "a closed-loop scenario for tauctl sim (this one is a bare DDE)"
+        )
     lib = load_library()
     rate = float(rate if rate is not None else scn.loop.rate)
     duration = float(duration if duration is not None else scn.sim.duration)

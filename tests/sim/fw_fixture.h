@@ -10,10 +10,10 @@
 #include <string.h>
 
 #include "tau/tau_fblin.h"
-#include "tausim.h"
+#include "../../firmware/port/native/tausim.h" /* the port folder is not on the include path */
 
 /* A gain for an accumulator (shift >= TAU_GAIN_ACC_SHIFT_MIN). */
-static tau_gain_t fx_gain(double v)
+static inline tau_gain_t fx_gain(double v)
 {
     tau_gain_t g = {0, TAU_GAIN_ACC_SHIFT_MIN};
     if (v != 0.0) {
@@ -23,10 +23,12 @@ static tau_gain_t fx_gain(double v)
     return g;
 }
 
-/* Several gains at one shift: the largest that keeps every |m| < 2^31 and sum |m| < 3 * 2^30. */
-static void fx_common(const double *v, tau_gain_t *g, int n)
+/* Several gains at one shift, the largest <= s_max that keeps every |m| < 2^31 and
+ * sum |m| < sum_max: the controller's own TAU_*_MANT_SUM_MAX and TAU_*_SHIFT_MAX, so the
+ * firmware uses the mantissas exactly (its init would align them the same way). */
+static inline void fx_common(const double *v, tau_gain_t *g, int n, double sum_max, int s_max)
 {
-    int s = 62;
+    int s = s_max;
     for (int i = 0; i < n; i++) {
         if (v[i] != 0.0) {
             int si = (int)floor(log2(2147483647.0 / fabs(v[i])));
@@ -38,7 +40,7 @@ static void fx_common(const double *v, tau_gain_t *g, int n)
         for (int i = 0; i < n; i++) {
             sum += fabs(nearbyint(v[i] * ldexp(1.0, s)));
         }
-        if (sum < 3.0 * 1073741824.0 || s <= TAU_GAIN_ACC_SHIFT_MIN) {
+        if (sum < sum_max || s <= TAU_GAIN_ACC_SHIFT_MIN) {
             break;
         }
         s--;
@@ -50,7 +52,7 @@ static void fx_common(const double *v, tau_gain_t *g, int n)
     }
 }
 
-static tau_q31_t fx_q31(double x)
+static inline tau_q31_t fx_q31(double x)
 {
     double v = nearbyint(x * 2147483648.0);
     if (v > 2147483647.0) {
@@ -62,7 +64,7 @@ static tau_q31_t fx_q31(double x)
     return (tau_q31_t)v;
 }
 
-static uint32_t fx_delay(double tau, double rate)
+static inline uint32_t fx_delay(double tau, double rate)
 {
     const double x = tau * rate;
     return (uint32_t)ceil(x - 1e-9 * (x > 1.0 ? x : 1.0));
@@ -72,7 +74,7 @@ static uint32_t fx_delay(double tau, double rate)
  * vel_fs for both channels and u_fs for the actuator; ideal encoders with one count per Q31 LSB
  * (cpr = 0) or cpr counts per unit span. The loop clamp is +-u_fs; enc channel c reads
  * coordinate c. The controller is set by the caller in job->loop.ctrl / kind. */
-static tausim_job_t *fx_job(const sim_plant_params_t *pp, double rate, double duration,
+static inline tausim_job_t *fx_job(const sim_plant_params_t *pp, double rate, double duration,
                             double pos_fs, double vel_fs, double u_fs, double cpr, int rotary)
 {
     tausim_job_t *job = calloc(1, sizeof(*job));
@@ -109,7 +111,7 @@ static tausim_job_t *fx_job(const sim_plant_params_t *pp, double rate, double du
 }
 
 /* Run a job; returns the rows (caller frees) and fills *res. */
-static double *fx_run(const tausim_job_t *job, tausim_result_t *res)
+static inline double *fx_run(const tausim_job_t *job, tausim_result_t *res)
 {
     int64_t n = 0;
     assert_int_equal(tausim_shape(job, res, &n), TAU_OK);
@@ -120,7 +122,7 @@ static double *fx_run(const tausim_job_t *job, tausim_result_t *res)
 }
 
 /* Peak-to-peak / 2 of column `col` over rows [a, b). */
-static double fx_amplitude(const double *rows, int ncol, int col, int64_t a, int64_t b)
+static inline double fx_amplitude(const double *rows, int ncol, int col, int64_t a, int64_t b)
 {
     double lo = 1e300, hi = -1e300;
     for (int64_t i = a; i < b; i++) {

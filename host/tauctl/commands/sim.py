@@ -74,8 +74,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f"sim: {scn.name}: {summary['rows']} periods at {_fmt(res.rate)} Hz, t_end = "
-          f"{_fmt(res.t_end)} s, status {res.status}")
+    print(
+        f"sim: {scn.name}: {summary['rows']} periods at {_fmt(res.rate)} Hz, t_end = "
+        f"{_fmt(res.t_end)} s, status {res.status}"
+    )
     print(f"  wall {res.wall_s * 1e3:.3g} ms ({res.speed:.4g}x real time)")
     fin = summary.get("final", {})
     if fin:

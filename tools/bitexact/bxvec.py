@@ -245,13 +245,14 @@ def _pd(rng, n_in, n_out) -> list[Record]:
                            g + [q, dly, sat, cap] + _switch(rng, n) + [q31(rng.uniform(0.05, 1))],
                            np.stack([x, v], axis=1), n_out))
     base = [M_MIN * 4, 30, -M_MIN * 5, 30, q31(0.5), 3, 0, 8, NEVER, 1, 1, q31(0.5)]
-    bad = {"shift_mismatch": {3: 31}, "small_m": {0: 1000}, "q_zero": {4: 0},
+    bad = {"mixed_shifts": {3: 31}, "small_m": {0: 1000}, "q_zero": {4: 0},
            "delay_cap": {5: 8}, "sat_bad": {6: 2}, "cap_bad": {7: 6}, "shift_low": {1: 2, 3: 2}}
     for name, edits in bad.items():
         p = list(base)
         for k, val in edits.items():
             p[k] = val
-        recs.append(Record("pd", f"pd_bad_{name}", p, np.zeros((4, n_in), np.int32), n_out))
+        tag = "cfg" if name == "mixed_shifts" else "bad"  # the firmware aligns mixed shifts
+        recs.append(Record("pd", f"pd_{tag}_{name}", p, np.zeros((4, n_in), np.int32), n_out))
     return recs
 
 
@@ -296,7 +297,7 @@ def _pr(rng, n_in, n_out) -> list[Record]:
     good_k = gains_common(rng, 4, 30)
     good_d = [(M_MIN * 3, 30, 0, 5)]
     bad = {
-        "shift_mismatch": _pr_params(4, good_k[:-1] + [31], good_d, -100, 100, [8], [NEVER, 1, 1]),
+        "mixed_shifts": _pr_params(4, good_k[:-1] + [31], good_d, -100, 100, [8], [NEVER, 1, 1]),
         "delay_cap": _pr_params(4, good_k, [(M_MIN * 3, 30, 0, 8)], -100, 100, [8], [NEVER, 1, 1]),
         "src_range": _pr_params(4, good_k, [(M_MIN * 3, 30, 4, 1)], -100, 100, [8], [NEVER, 1, 1]),
         "n_states0": _pr_params(0, [], good_d, -100, 100, [8], [NEVER, 1, 1]),
@@ -316,7 +317,7 @@ def _pid_params(kp, kd, ki, k0, delay, u_min, u_max, beta, kb, aw, cap, switch) 
 def _pid_tdf(rng, n_in, n_out) -> list[Record]:
     recs = []
     for i in range(10):
-        s = int(rng.integers(26, 31))
+        s = int(rng.integers(22, 29))  # the PID's grid shift is at most 28 (tau_pid_tdf.h)
         # same-sign kp and K0 (kp + K0 must keep 24 bits), ki within 2^20 of the others' grid
         kp, kd, k0 = ([abs(v) for v in gains_common(rng, 1, s, m_hi=1 << 28)] for _ in range(3))
         ki = [abs(v) for v in gains_common(rng, 1, s + int(rng.integers(0, 20)), m_hi=1 << 29)]

@@ -52,7 +52,7 @@ import scipy.linalg
 from .errors import ModelError, ScenarioError
 from .models import LinearPlant, fblin_coordinates, linear_plant
 from .scenario import Scenario
-from .spectrum import Root
+from .spectrum import Root, _single_thread_blas
 
 __all__ = ["SampledLoop", "SampledSpectrum", "sampled_loop", "sampled_spectrum", "integer_delay"]
 
@@ -497,7 +497,11 @@ def sampled_spectrum(
     count : int, optional
         Keep the rightmost roots until their multiplicities add up to count (pairs not cut).
     """
-    loop = sampled_loop(sc, gains, delays)
+    with _single_thread_blas():
+        return _sampled_spectrum(sampled_loop(sc, gains, delays), min_re, count)
+
+
+def _sampled_spectrum(loop: SampledLoop, min_re: float | None, count: int | None):
     a = loop.Phi
     zs: list[complex] = []
     bounds: list[float] = []

@@ -34,6 +34,7 @@ not interval arithmetic.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass, field
 from math import comb
 
@@ -58,6 +59,65 @@ __all__ = [
 ]
 
 _EPS = np.finfo(float).eps
+
+
+# ---------------------------------------------------------------------------- BLAS threads
+_BLAS_FUNCS = (
+    ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+    ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+    ("openblas_set_num_threads", "openblas_get_num_threads"),
+)
+_blas_handles: list | None = None
+
+
+def _blas_libs() -> list:
+    """(set, get) function pairs of every OpenBLAS loaded in this process (Linux; else none)."""
+    global _blas_handles
+    if _blas_handles is not None:
+        return _blas_handles
+    import ctypes
+
+    found = []
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower()})
+    except OSError:
+        paths = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for set_name, get_name in _BLAS_FUNCS:
+            if hasattr(lib, set_name) and hasattr(lib, get_name):
+                found.append((getattr(lib, set_name), getattr(lib, get_name)))
+                break
+    _blas_handles = found
+    return found
+
+
+class _single_thread_blas:
+    """Run the block with one OpenBLAS thread, then restore the previous count.
+
+    The matrices here are small (<= 2000): on a loaded machine OpenBLAS' thread pool makes a
+    124 x 124 eig 40x slower than one thread (measured here: 1.8 s against 0.045 s).
+    """
+
+    def __enter__(self) -> None:
+        self.saved = []
+        for set_f, get_f in _blas_libs():
+            try:
+                self.saved.append((set_f, int(get_f())))
+                set_f(1)
+            except Exception:  # noqa: BLE001 - best effort, never fatal
+                pass
+
+    def __exit__(self, *exc: object) -> None:
+        for set_f, n in self.saved:
+            try:
+                set_f(n)
+            except Exception:  # noqa: BLE001
+                pass
 
 
 # ---------------------------------------------------------------------------- results
@@ -291,16 +351,39 @@ def _balanced(dde: DDE) -> DDE:
 def root_bound(dde: DDE, min_re: float) -> float:
     """Y such that every root with Re s >= min_re has |s| <= Y [1/s].
 
-    s is an eigenvalue of M(s) = A0 + sum Ak exp(-s tau_k) and |M(s)| <= |A0| + sum |Ak|
-    exp(-min_re tau_k) entrywise, so |s| <= rho(M(s)) <= rho of that nonnegative matrix.
+    s is an eigenvalue of M(s) = A0 + sum Ak exp(-s tau_k), also after any similarity
+    T^-1 M(s) T, and |T^-1 M(s) T| <= |T^-1 A0 T| + sum |T^-1 Ak T| exp(-min_re tau_k)
+    entrywise, so |s| <= rho(M(s)) <= rho of that nonnegative matrix. The bound is the smallest
+    over T = I and the (well-conditioned) eigenvector bases of A0 and of A0 + sum Ak.
     """
-    p = np.abs(np.asarray(dde.A0, dtype=float))
-    for tau, a in dde.delays:
-        expo = -min_re * tau
-        if expo > 700:
-            return float("inf")
-        p = p + np.abs(a) * np.exp(expo)
-    return float(np.max(np.abs(np.linalg.eigvals(p)))) if p.size else 0.0
+    a0 = np.asarray(dde.A0, dtype=float)
+    expo = [-min_re * tau for tau, _ in dde.delays]
+    if any(e > 700 for e in expo):
+        return float("inf")
+    cands: list[np.ndarray | None] = [None]
+    for m in (a0, dde.undelayed()):
+        try:
+            _, v = np.linalg.eig(m)
+        except np.linalg.LinAlgError:  # pragma: no cover
+            continue
+        if np.isfinite(np.linalg.cond(v)) and np.linalg.cond(v) < 1e8:
+            cands.append(v)
+    best = float("inf")
+    for v in cands:
+        if v is None:
+            p = np.abs(a0)
+            mats = [np.abs(a) for _, a in dde.delays]
+        else:
+            vi = np.linalg.inv(v)
+            p = np.abs(vi @ a0 @ v)
+            mats = [np.abs(vi @ a @ v) for _, a in dde.delays]
+        for e, a in zip(expo, mats, strict=True):
+            p = p + a * np.exp(e)
+        rho = float(np.max(np.abs(np.linalg.eigvals(p)))) if p.size else 0.0
+        # the transform is computed in floating point: pad by its rounding (cond * eps)
+        pad = 1.0 + (1e3 * _EPS * np.linalg.cond(v) if v is not None else 0.0)
+        best = min(best, rho * pad)
+    return best
 
 
 def backward_error(dde: DDE, s: complex) -> float:
@@ -478,45 +561,60 @@ class _OnContour(Exception):
     pass
 
 
+def _wrap(x: np.ndarray) -> np.ndarray:
+    return np.angle(np.exp(1j * x))
+
+
 def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
-    """Winding number of det Delta around the closed polygon through ``corners``."""
+    """Winding number of det Delta around the closed polygon through ``corners``.
+
+    Adaptive phase continuation: every step must change the phase by less than pi/6, and every
+    step is checked once by bisection (the two halves must add up to the whole and stay below
+    pi/6); only the steps that fail are refined further.
+    """
     total = 0.0
+    lim = np.pi / 6
     for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
         length = abs(b - a)
+        if length == 0:
+            continue
         k = max(16, int(np.ceil(length / h0)))
         t = np.linspace(0.0, 1.0, k + 1)
         ph = ev.phase(a + (b - a) * t)
-        tiny = 1e-13
-        for _ in range(200):
-            dph = np.angle(np.exp(1j * (ph[1:] - ph[:-1])))
-            bad = np.flatnonzero(np.abs(dph) > np.pi / 6)
-            if bad.size == 0:
-                # Check every step by bisection: the two halves must add up to the whole.
-                mid = 0.5 * (t[1:] + t[:-1])
-                pm = ev.phase(a + (b - a) * mid)
-                d1 = np.angle(np.exp(1j * (pm - ph[:-1])))
-                d2 = np.angle(np.exp(1j * (ph[1:] - pm)))
-                incons = np.flatnonzero(np.abs(d1 + d2 - dph) > 1e-6)
-                t = np.sort(np.concatenate([t, mid]))
-                ph_new = np.empty(t.size)
-                ph_new[0::2] = ph
-                ph_new[1::2] = pm
-                ph = ph_new
-                if incons.size == 0:
-                    break
-                continue
-            if np.min(np.diff(t)[bad]) * length < tiny * max(1.0, abs(a), abs(b)):
+        verified = np.zeros(k, dtype=bool)
+        tiny = 1e-13 * max(1.0, abs(a), abs(b)) / length
+        for _ in range(400):
+            dph = _wrap(np.diff(ph))
+            bad = np.abs(dph) > lim
+            todo = bad | ~verified
+            if not np.any(todo):
+                break
+            idx = np.flatnonzero(todo)
+            if np.min(np.diff(t)[idx]) < tiny:
                 raise _OnContour()
-            mid = 0.5 * (t[bad] + t[bad + 1])
+            mid = 0.5 * (t[idx] + t[idx + 1])
             pm = ev.phase(a + (b - a) * mid)
-            t = np.concatenate([t, mid])
-            ph = np.concatenate([ph, pm])
-            order = np.argsort(t)
-            t, ph = t[order], ph[order]
+            d1 = _wrap(pm - ph[idx])
+            d2 = _wrap(ph[idx + 1] - pm)
+            good = (
+                ~bad[idx]
+                & (np.abs(d1 + d2 - dph[idx]) < 1e-6)
+                & (np.abs(d1) <= lim)
+                & (np.abs(d2) <= lim)
+            )
+            # insert the midpoints; both halves of a consistent step are accepted
+            refined = np.zeros(t.size - 1, dtype=bool)
+            refined[idx] = True
+            vals = verified.copy()
+            vals[idx] = good
+            verified = np.repeat(vals, 1 + refined.astype(int))
+            t_new = np.concatenate([t, mid])
+            order = np.argsort(t_new, kind="stable")
+            t = t_new[order]
+            ph = np.concatenate([ph, pm])[order]
         else:
             raise _OnContour()
-        dph = np.angle(np.exp(1j * (ph[1:] - ph[:-1])))
-        total += float(np.sum(dph))
+        total += float(np.sum(_wrap(np.diff(ph))))
     return int(round(total / (2.0 * np.pi)))
 
 
@@ -888,7 +986,7 @@ def _sort_key(r: Root) -> tuple[float, float]:
     return (-r.re, -r.im)
 
 
-def rightmost_roots(
+def _rightmost_roots(
     dde: DDE,
     min_re: float | None = None,
     count: int | None = None,
@@ -958,9 +1056,12 @@ def rightmost_roots(
     if tau_max == 0.0:
         nlist = [0]
     else:
-        n0 = int(np.ceil(0.65 * ybound * tau_max)) + 16
+        # Sufficient by the modulus bound (Chebyshev resolves exp(s theta) on [-tau, 0] once
+        # N > ~|s| tau / 2 + a few); the bound is often loose, so start smaller and let the
+        # certificate decide (a failed certificate costs one contour, ~1e3-1e4 evaluations).
+        n_suff = int(np.ceil(0.65 * ybound * tau_max)) + 16
+        nn = min(n_suff, max(24, int(np.ceil(120 / n))))
         nlist = []
-        nn = n0
         while n * (nn + 1) <= max_size:
             nlist.append(nn)
             nn = int(np.ceil(nn * 1.6))
@@ -970,7 +1071,8 @@ def rightmost_roots(
     for N in nlist:
         lam = ig_eigenvalues(bal, N) if N else np.linalg.eigvals(bal.undelayed()).astype(complex)
         lam = lam[np.isfinite(lam)]
-        margin = 0.1 * max(1.0, ybound)
+        # seeds slightly left of the line too (an IG eigenvalue may sit just across it)
+        margin = 0.05 * (1.0 + abs(min_re)) + 1e-3 * max(1.0, ybound)
         keep = (lam.real >= min_re - margin) & (np.abs(lam) <= 1.5 * ybound + 1.0)
         seeds = lam[keep]
         pts, _ = _newton(ev, seeds)
@@ -1030,6 +1132,12 @@ def rightmost_roots(
     return best
 
 
+@functools.wraps(_rightmost_roots)
+def rightmost_roots(*args, **kwargs) -> Spectrum:
+    with _single_thread_blas():
+        return _rightmost_roots(*args, **kwargs)
+
+
 def _first(roots: list[Root], count: int) -> list[Root]:
     """Leading roots whose multiplicities add up to at least ``count`` (pairs kept whole)."""
     out: list[Root] = []
@@ -1087,13 +1195,18 @@ def _default_line(bal: DDE, ev: _Evaluator, count: int) -> float:
         return -1.0
     if lam.size <= count:
         lo = re[-1]
-        return float(lo - max(1.0, abs(lo)) * 0.1)
-    # count roots (with conjugates) until `count` are included
-    vals = np.sort_complex(lam)[::-1]
-    order = np.argsort(-np.real(vals))
-    vals = vals[order]
-    k = min(count, vals.size) - 1
-    last = vals[k].real
-    below = vals.real[vals.real < last - 1e-9 * max(1.0, abs(last))]
-    nxt = below.max() if below.size else last - max(1.0, abs(last))
-    return float(0.5 * (last + nxt))
+        line = float(lo - max(1.0, abs(lo)) * 0.1)
+    else:
+        vals = lam[np.argsort(-np.real(lam))]
+        k = min(count, vals.size) - 1
+        last = vals[k].real
+        below = vals.real[vals.real < last - 1e-9 * max(1.0, abs(last))]
+        nxt = below.max() if below.size else last - max(1.0, abs(last))
+        line = float(0.5 * (last + nxt))
+    # Keep the certified region affordable: the modulus bound grows like exp(-line tau), so
+    # move the line right (into a gap between roots) until bound * tau_max <= 400.
+    if tau > 0 and root_bound(bal, line) * tau > 400.0:
+        gaps = [0.5 * (a + b) for a, b in zip(re[:-1], re[1:], strict=True)]
+        ok = [g for g in gaps if g >= line and root_bound(bal, g) * tau <= 400.0]
+        line = min(ok) if ok else float(re[0] - max(1.0, abs(re[0])) * 0.1)
+    return line

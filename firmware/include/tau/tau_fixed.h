@@ -35,6 +35,16 @@
 #error "tau_fixed requires arithmetic right shift of negative values"
 #endif
 
+/* On cores with the DSP extension (Cortex-M4/M7/M33) QADD/QSUB give the saturating Q31 sum in one
+ * instruction, with results identical to the portable C below (checked bit for bit under qemu by
+ * `make bitexact-m4`). */
+#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP
+#include <arm_acle.h>
+#define TAU_FIXED_HAVE_QADD 1
+#else
+#define TAU_FIXED_HAVE_QADD 0
+#endif
+
 typedef int32_t tau_q31_t;
 typedef int16_t tau_q15_t;
 typedef int64_t tau_acc_t;
@@ -118,13 +128,21 @@ static inline int32_t tau_clamp_flag(int32_t x, int32_t lo, int32_t hi, uint32_t
 /* a + b, Q31, saturated. Exact when the true sum is in range. */
 static inline tau_q31_t tau_q31_add(tau_q31_t a, tau_q31_t b)
 {
+#if TAU_FIXED_HAVE_QADD
+    return __qadd(a, b);
+#else
     return tau_sat_q31((int64_t)a + b);
+#endif
 }
 
 /* a - b, Q31, saturated. Exact when the true difference is in range. */
 static inline tau_q31_t tau_q31_sub(tau_q31_t a, tau_q31_t b)
 {
+#if TAU_FIXED_HAVE_QADD
+    return __qsub(a, b);
+#else
     return tau_sat_q31((int64_t)a - b);
+#endif
 }
 
 /* -a, Q31, saturated: -INT32_MIN gives INT32_MAX. */

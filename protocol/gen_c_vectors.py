@@ -112,7 +112,8 @@ def generate(dbc: Path, seed: int, per_message: int) -> str:
             data = bytes(rng.randrange(256) for _ in range(msg.length))
             raw = db.decode_message(msg.frame_id, data, decode_choices=False, scaling=False)
             rows.append(f"    {{ {_struct_init(msg, raw)}, {_bytes_init(data)} }},")
-        out.append(f"static const struct {{ {st} msg; uint8_t bytes[8]; }} tau_can_vec_{name}[] = {{")
+        out.append(f"static const struct {{ {st} msg; uint8_t bytes[8]; }} "
+                   f"tau_can_vec_{name}[] = {{")
         out.extend(rows)
         out.append("};")
         out.append("")
@@ -124,7 +125,7 @@ def generate(dbc: Path, seed: int, per_message: int) -> str:
     out.append(f"#define TAU_CAN_VEC_N_MESSAGES {len(db.messages)}u")
     out.append("")
     index = db.get_message_by_name("SetParam").get_signal_by_name("Index")
-    out.append("/* X(index, name) for every parameter named in the DBC (SetParam.Index choices). */")
+    out.append("/* X(index, name) for every parameter the DBC names (SetParam.Index choices). */")
     out.append("#define TAU_CAN_VEC_PARAMS(X) \\")
     out.append(" \\\n".join(f"    X({int(k)}u, {v})" for k, v in sorted(index.choices.items())))
     out.append("")

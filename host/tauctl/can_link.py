@@ -136,7 +136,8 @@ def q31(x: float, name: str = "value") -> int:
     r = math.floor(abs(x) * _Q31 + 0.5)
     raw = -r if x < 0 else r
     if not -(2**31 - 1) <= raw <= 2**31 - 1:
-        raise QuantizationError(f"{name}: expected |x| < 1 (a Q31 fraction of full scale), got {x!r}")
+        raise QuantizationError(
+            f"{name}: expected |x| < 1 (a Q31 fraction of full scale), got {x!r}")
     return int(raw)
 
 
@@ -223,7 +224,8 @@ class Rejection:
             name = database().get_message_by_frame_id(cmd).name
         except KeyError:
             name = f"command {cmd}"
-        return f"node {self.node} rejected {name} (id 0x{self.rejected_id:03x}): {self.cls}, detail {self.detail}"
+        return (f"node {self.node} rejected {name} (id 0x{self.rejected_id:03x}): "
+                f"{self.cls}, detail {self.detail}")
 
 
 @dataclass(frozen=True)
@@ -267,8 +269,9 @@ def decode(msg: can.Message, t: float | None = None) -> Heartbeat | Rejection | 
                          CONTROLLERS.get(raw["Controller"], str(raw["Controller"])),
                          raw["LoopStatus"], raw["Rejects"], raw["Tick"], t)
     if m.name == "Error":
-        return Rejection(node, raw["RejectedId"], REJECT_CLASSES.get(raw["Class"], str(raw["Class"])),
-                         raw["Detail"], raw["ClassCount"], raw["Total"], t)
+        cls = REJECT_CLASSES.get(raw["Class"], str(raw["Class"]))
+        return Rejection(node, raw["RejectedId"], cls, raw["Detail"], raw["ClassCount"],
+                         raw["Total"], t)
     return _Part(node, m.name, raw, t)
 
 
@@ -537,32 +540,3 @@ class CanLink:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-# --------------------------------------------------------------------------- documentation
-
-
-def message_table() -> str:
-    """The Markdown message table of docs/can.md, rendered from the DBC (a test keeps them equal)."""
-    db = database()
-    rows = ["| cmd | message | from | DLC | signal | bits | type | scale | range | unit |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
-    for m in sorted(db.messages, key=lambda m: m.frame_id):
-        head = f"| 0x{m.frame_id:02x} | {m.name} | {'/'.join(m.senders).lower()} | {m.length} "
-        if not m.signals:
-            rows.append(head + "| — | | | | | |")
-            continue
-        for i, s in enumerate(m.signals):
-            typ = ("i" if s.is_signed else "u") + str(s.length)
-            scale = "2^-31" if s.scale == 2.0**-31 else f"{s.scale:g}"
-            if s.scale == 2.0**-31:
-                rng = f"{round(s.minimum * 2**31)}..{round(s.maximum * 2**31)} raw"
-            else:
-                rng = f"{int(s.minimum)}..{int(s.maximum)}"
-            if s.choices and len(s.choices) <= 8:
-                rng += " (" + ", ".join(f"{int(k)} {v}" for k, v in sorted(s.choices.items())) + ")"
-            elif s.choices:
-                rng += " (parameter table)"
-            cells = head if i == 0 else "| | | | "
-            rows.append(cells + f"| {s.name} | {s.start}..{s.start + s.length - 1} | {typ} | "
-                        f"{scale} | {rng} | {s.unit or ''} |")
-    return "\n".join(rows) + "\n"

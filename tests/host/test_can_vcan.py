@@ -17,11 +17,11 @@ import socket
 import subprocess
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import can
 import pytest
-
 from tauctl import can_link as C
 from tauctl.commands import bridge as bridge_cmd
 from tauctl.commands import can as can_cmd
@@ -67,7 +67,7 @@ def driver():
         info.update(json.loads(out.strip().splitlines()[-1]))
         print("driver counters:", json.dumps(info))
         # every class the tests provoked was counted by the firmware, nothing was dropped
-        by_class = dict(zip(C.REJECT_CLASSES.values(), info["rejected_by_class"]))
+        by_class = dict(zip(C.REJECT_CLASSES.values(), info["rejected_by_class"], strict=True))
         assert all(by_class[k] >= 1 for k in ("DLC", "ID", "FRAME", "NAN", "RANGE", "STATE"))
         assert info["tx_dropped"] == 0
 
@@ -129,7 +129,7 @@ def test_cli_sets_gains_enables_and_streams_telemetry_that_tracks_the_setpoint(l
     assert 60 <= st["samples"] <= 130, st
     assert st["incomplete"] == 0
     ticks = [s["tick"] for s in rep["samples"]]
-    assert all(b - a >= 10 and (b - a) % 10 == 0 for a, b in zip(ticks, ticks[1:]))
+    assert all(b - a >= 10 and (b - a) % 10 == 0 for a, b in pairwise(ticks))
     # the collocated PD brings x1 (and x2 through the spring) to the setpoint, 0.2 of 0.01 m,
     # within the friction band C / kp = 0.02 (plus margin for the flexible mode's ripple)
     tail = rep["samples"][-len(rep["samples"]) // 5:]
@@ -209,7 +209,6 @@ def test_estop_over_the_cli_zeroes_the_output(link, capsys):
 
 def test_bridge_republishes_telemetry_on_lcm(link, tmp_path, capsys):
     import lcm
-
     from tauctl import lcm_types as T
 
     log = tmp_path / "bridge.lcmlog"
@@ -229,8 +228,8 @@ def test_bridge_republishes_telemetry_on_lcm(link, tmp_path, capsys):
     assert counts["heartbeats"] >= 4 and counts["rejections"] == 0
     assert [m.sequence for m in msgs] == list(range(len(msgs)))
     assert all(m.source == T.telemetry_t.SOURCE_CAN and m.state == 1 for m in msgs)
-    assert all(b.tick - a.tick == 10 for a, b in zip(msgs, msgs[1:]))
-    assert all(b.utime - a.utime == 10_000 for a, b in zip(msgs, msgs[1:]))
+    assert all(b.tick - a.tick == 10 for a, b in pairwise(msgs))
+    assert all(b.utime - a.utime == 10_000 for a, b in pairwise(msgs))
     # u = 0.015 of the 10 N full scale, as the firmware wrote it, and that Q31 times 10 N
     assert all(m.u_q31 == C.q31(0.015) for m in msgs)
     assert all(m.u_sat == C.from_q31(C.q31(0.015)) * 10 for m in msgs)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import gzip
 import io
-import os
 import re
 import shlex
 import shutil
@@ -66,7 +65,8 @@ def _kernel_package() -> str:
     m = re.search(r"Depends:\s*(linux-image-6\.1\.0-\d+-amd64)\b", out)
     if m:
         return m.group(1)
-    out = subprocess.run(["apt-cache", "search", "--names-only", r"^linux-image-6\.1\.0-[0-9]+-amd64$"],
+    out = subprocess.run(["apt-cache", "search", "--names-only",
+                          r"^linux-image-6\.1\.0-[0-9]+-amd64$"],
                          capture_output=True, text=True, check=False).stdout
     names = sorted(re.findall(r"^(linux-image-6\.1\.0-(\d+)-amd64)\s", out, re.M),
                    key=lambda t: int(t[1]))
@@ -269,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--timeout", type=float, default=90.0, help="VM wall-clock limit [s]")
     ap.add_argument("--keep", action="store_true", help="keep build/vm/run.*/ (console log)")
-    ap.add_argument("--smp", type=int, default=2)
+    ap.add_argument("--smp", type=int, default=1,
+                    help="guest CPUs (default 1: with 2 on a loaded host the guest kernel spends "
+                    "most of its time in system mode; 82 s against 12 s measured here)")
     ap.add_argument("--mem", type=int, default=768, help="guest memory [MiB]")
     ap.add_argument("command", nargs=argparse.REMAINDER)
     args = ap.parse_args(argv)

@@ -66,7 +66,7 @@ def _floats(text: str) -> list[float]:
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser(
         "can",
-        help="command a driver over CAN (gains, setpoint, enable, estop, clear) and stream telemetry",
+        help="command a driver over CAN (gains, setpoint, enable, estop, clear), stream telemetry",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

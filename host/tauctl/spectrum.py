@@ -565,7 +565,7 @@ def _wrap(x: np.ndarray) -> np.ndarray:
     return np.angle(np.exp(1j * x))
 
 
-def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
+def _winding(ev: _Evaluator, corners: list[complex], h0: float, budget: int = 400_000) -> int:
     """Winding number of det Delta around the closed polygon through ``corners``.
 
     Adaptive phase continuation: every step must change the phase by less than pi/6, and every
@@ -574,6 +574,7 @@ def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
     """
     total = 0.0
     lim = np.pi / 6
+    start = ev.count
     for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
         length = abs(b - a)
         if length == 0:
@@ -584,6 +585,8 @@ def _winding(ev: _Evaluator, corners: list[complex], h0: float) -> int:
         verified = np.zeros(k, dtype=bool)
         tiny = 1e-13 * max(1.0, abs(a), abs(b)) / length
         for _ in range(400):
+            if ev.count - start > budget:
+                raise _OnContour()
             dph = _wrap(np.diff(ph))
             bad = np.abs(dph) > lim
             todo = bad | ~verified
@@ -1084,26 +1087,28 @@ def _rightmost_roots(
         roots = _analyse(ev, pts, min_re - margin, cand_rtol, multiple_tol)
         roots = _symmetrise(roots)
         x_left = _left_edge(min_re, roots, ybound)
-        yb = root_bound(bal, x_left)
-        yb_edge = 1.02 * yb + 1.0 / max(tau_max, 1e-12) * 0.0 + 1e-6 * max(1.0, yb)
-        region = (x_left, max(yb_edge, x_left + 1.0), -yb_edge, yb_edge)
-        sel = [r for r in roots if r.re >= x_left and abs(r.im) <= yb_edge]
-        found = int(sum(r.multiplicity for r in sel))
         nev0 = ev.count
-        try:
-            if region[1] <= region[0]:
-                cnt = 0
-            else:
-                corners = [
-                    complex(region[0], region[2]),
-                    complex(region[1], region[2]),
-                    complex(region[1], region[3]),
-                    complex(region[0], region[3]),
-                ]
+        note = ""
+        for attempt in range(3):
+            yb = root_bound(bal, x_left)
+            yb_edge = 1.02 * yb + 1e-6 * max(1.0, yb)
+            region = (x_left, max(yb_edge, x_left + 1.0), -yb_edge, yb_edge)
+            sel = [r for r in roots if r.re >= x_left and abs(r.im) <= yb_edge]
+            found = int(sum(r.multiplicity for r in sel))
+            corners = [
+                complex(region[0], region[2]),
+                complex(region[1], region[2]),
+                complex(region[1], region[3]),
+                complex(region[0], region[3]),
+            ]
+            try:
                 cnt = _winding(ev, corners, _phase_step(bal, 2 * yb_edge))
-            note = ""
-        except _OnContour:
-            cnt, note = -1, "a root lies on the search boundary"
+                note = "" if attempt == 0 else f"search line moved to {x_left:.9g}"
+                break
+            except _OnContour:
+                # an unresolved root (or numerical noise) sits on the boundary: move the line
+                cnt, note = -1, "a root lies on the search boundary"
+                x_left = _left_edge(x_left - 0.01 * (1.0 + abs(x_left)), roots, ybound)
         cert = Certificate(
             region=tuple(float(v) for v in region),
             min_re=min_re,
@@ -1153,16 +1158,28 @@ def _first(roots: list[Root], count: int) -> list[Root]:
     return out
 
 
+def _exclusion(r: Root, ybound: float) -> float:
+    """Half-width of the band around Re r that the search line must avoid.
+
+    det Delta is evaluated with an absolute error ~eps * (size of its terms), so near an m-fold
+    root its phase is noise within ~(noise)^(1/m): keep well clear of a cluster's numerical
+    spread, and of any root by 1e-6 Y.
+    """
+    w = 1e-6 * max(1.0, ybound)
+    if r.multiplicity > 1:
+        w = max(w, 20.0 * r.spread, 1e-3 * max(1.0, abs(r.value)))
+    return w
+
+
 def _left_edge(min_re: float, roots: list[Root], ybound: float) -> float:
-    """min_re, moved left into a root-free gap when a root is within 1e-6 * Y of the line."""
-    gap = 1e-6 * max(1.0, ybound)
-    res = sorted({r.re for r in roots})
+    """min_re, moved left into a root-free gap when a root's exclusion band covers the line."""
+    bands = sorted((r.re - _exclusion(r, ybound), r.re + _exclusion(r, ybound)) for r in roots)
     x = min_re
-    for _ in range(100):
-        near = [v for v in res if abs(v - x) < gap]
-        if not near:
+    for _ in range(len(bands) + 1):
+        hit = [lo for lo, hi in bands if lo < x < hi]
+        if not hit:
             return x
-        x = min(near) - 2 * gap
+        x = min(hit) - 1e-6 * max(1.0, ybound)
     return x
 
 
@@ -1190,23 +1207,30 @@ def _default_line(bal: DDE, ev: _Evaluator, count: int) -> float:
                 if np.all(np.abs(lam[keep] - lam[i]) > tol):
                     keep.append(i)
             lam = lam[keep]
-    re = np.sort(np.unique(np.round(np.real(lam), 10)))[::-1]
-    if re.size == 0:
+    if lam.size == 0:
         return -1.0
-    if lam.size <= count:
+    # Real parts closer than 1e-3 relative are one level (a numerically split multiple root, a
+    # conjugate pair): the line is only ever put in a gap between levels.
+    vals = np.sort(np.real(lam))[::-1]
+    levels: list[list[float]] = []
+    for v in vals:
+        if levels and levels[-1][-1] - v <= 1e-3 * max(1.0, abs(v)):
+            levels[-1].append(float(v))
+        else:
+            levels.append([float(v)])
+    re = np.array([lv[-1] for lv in levels])  # lowest member of each level
+    tops = np.array([lv[0] for lv in levels])
+    cum = np.cumsum([len(lv) for lv in levels])
+    k = int(np.searchsorted(cum, count))  # first level reaching `count` roots
+    if k >= len(levels) - 1:
         lo = re[-1]
         line = float(lo - max(1.0, abs(lo)) * 0.1)
     else:
-        vals = lam[np.argsort(-np.real(lam))]
-        k = min(count, vals.size) - 1
-        last = vals[k].real
-        below = vals.real[vals.real < last - 1e-9 * max(1.0, abs(last))]
-        nxt = below.max() if below.size else last - max(1.0, abs(last))
-        line = float(0.5 * (last + nxt))
+        line = float(0.5 * (re[k] + tops[k + 1]))
     # Keep the certified region affordable: the modulus bound grows like exp(-line tau), so
     # move the line right (into a gap between roots) until bound * tau_max <= 400.
     if tau > 0 and root_bound(bal, line) * tau > 400.0:
-        gaps = [0.5 * (a + b) for a, b in zip(re[:-1], re[1:], strict=True)]
+        gaps = [0.5 * (a + b) for a, b in zip(re[:-1], tops[1:], strict=True)]
         ok = [g for g in gaps if g >= line and root_bound(bal, g) * tau <= 400.0]
         line = min(ok) if ok else float(re[0] - max(1.0, abs(re[0])) * 0.1)
     return line

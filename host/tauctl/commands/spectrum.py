@@ -105,3 +105,69 @@ def _print_table(out: dict) -> None:
             f"  finite eigenproblem of size {c['size']} ({c['deadbeat']} deadbeat), Ts = "
             f"{c['Ts']:g} s"
         )
+
+
+def bench(out_path: str, scenario_dir: str = "scenarios", repeats: int = 5) -> dict:
+    """Milliseconds per call (median of ``repeats``) of both models for each shipped scenario.
+
+    Written as ``{"spectrum": {...}}`` to out_path (a build/bench.d fragment). The 4-state,
+    2-delay seed 003 case is araujo2021-tc1-k (Eq. 14 with tau_f = 0.04 s, tau_g = 0.05 s).
+    """
+    import glob
+    import os
+    import statistics
+    import time
+
+    from ..models import closed_loop
+    from ..sampled import sampled_spectrum
+    from ..scenario import load
+    from ..spectrum import rightmost_roots
+
+    cont: dict[str, float] = {}
+    samp: dict[str, float] = {}
+    certified: dict[str, bool] = {}
+    for path in sorted(glob.glob(os.path.join(scenario_dir, "*.toml"))):
+        sc = load(path)
+        dde = closed_loop(sc)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            spec = rightmost_roots(dde, count=10)
+            times.append(time.perf_counter() - t0)
+        cont[sc.name] = round(1e3 * statistics.median(times), 3)
+        certified[sc.name] = bool(spec.certificate.ok)
+        if sc.kind == "dde":
+            continue
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sampled_spectrum(sc, count=10)
+            times.append(time.perf_counter() - t0)
+        samp[sc.name] = round(1e3 * statistics.median(times), 3)
+    key = "araujo2021-tc1-k"
+    out = {
+        "spectrum": {
+            "continuous_ms": cont,
+            "sampled_ms": samp,
+            "certified": certified,
+            "seed003_4state_2delay_ms": cont.get(key),
+            "seed003_4state_2delay_case": key,
+            "repeats": repeats,
+            "call": "rightmost_roots(closed_loop(sc), count=10); sampled_spectrum(sc, count=10)",
+        }
+    }
+    with open(out_path, "w", encoding="utf-8") as fh:
+        json.dump(out, fh, indent=2, sort_keys=True)
+        fh.write("\n")
+    return out
+
+
+if __name__ == "__main__":  # python -m tauctl.commands.spectrum --bench OUT [DIR]
+    if len(sys.argv) >= 3 and sys.argv[1] == "--bench":
+        res = bench(sys.argv[2], sys.argv[3] if len(sys.argv) > 3 else "scenarios")
+        print(json.dumps(res["spectrum"]["continuous_ms"], indent=1), file=sys.stderr)
+        sys.exit(0)
+    print(
+        "usage: python -m tauctl.commands.spectrum --bench OUT.json [SCENARIO_DIR]", file=sys.stderr
+    )
+    sys.exit(2)

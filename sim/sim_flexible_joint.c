@@ -112,7 +112,8 @@ void sim_flexible_joint_advance(const sim_flexible_joint_cache_t *c, double *x, 
 {
     const double hs = h / (double)n;
     V = clamp_v(c, V);
-    stage_ctx_t k = {c, x[0] + x[2], sin(x[0] + x[2]), cos(x[0] + x[2])};
+    const sim_flexible_joint_cache_t cc = *c; /* local: the state cannot alias it */
+    stage_ctx_t k = {&cc, x[0] + x[2], sin(x[0] + x[2]), cos(x[0] + x[2])};
     for (int i = 0; i < n; i++) {
         SIM_RK4_STEP(SIM_FLEXIBLE_JOINT_N, stage, &k, x, V, hs, x);
         double s, co;

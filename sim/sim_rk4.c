@@ -62,8 +62,11 @@ void sim_phi123(double x, double *phi1, double *phi2, double *phi3)
     if (fabs(x) < 0.5) {
         /* phi_3 = sum_j x^j / (j+3)! by Horner (|x| < 0.5: the dropped term is < 2^-70), then
          * phi_k = 1/k! + x phi_{k+1} downwards. */
-        double p3 = inv_fact3[15];
-        for (int j = 14; j >= 0; j--) {
+        /* terms needed for a truncation below 2^-60 relative: 16 at |x| < 0.5, fewer below */
+        const double ax = fabs(x);
+        const int n = (ax < 1e-3) ? 6 : ((ax < 0.05) ? 10 : 16);
+        double p3 = inv_fact3[n - 1];
+        for (int j = n - 2; j >= 0; j--) {
             p3 = p3 * x + inv_fact3[j];
         }
         const double p2 = 0.5 + x * p3;

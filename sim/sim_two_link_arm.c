@@ -34,34 +34,54 @@ static double clamp_t(const sim_two_link_arm_t *p, double Tm)
     return Tm;
 }
 
-/* Equations of motion given sin/cos of d = theta1 - theta2 and sin theta1, sin theta2. */
-static inline void eom(const sim_two_link_arm_t *p, const double *x, double Tm, double sd,
-                       double cd, double s1, double s2, double *dx)
+/* The constant coefficients of Eq. 13, gathered once per call into a local object (so the
+ * compiler keeps them in registers: the state arrays cannot alias them). */
+typedef struct {
+    double M11, b, M22;        /* mass matrix: M12 = b cos(theta1 - theta2) */
+    double G1, G2;             /* gravity: G1 sin theta1, G2 sin theta2 */
+    double ks, c11, c12, c21, c22;
+} coef_t;
+
+static inline coef_t coefs(const sim_two_link_arm_t *p)
 {
     const double m2eq = p->m2 + p->m_enc + p->m_b;
-    const double b = 0.5 * p->m2 * p->l1 * p->l2;
+    coef_t k;
+    k.M11 = p->Jm + p->Jd + p->J1 + m2eq * p->l1 * p->l1;
+    k.b = 0.5 * p->m2 * p->l1 * p->l2;
+    k.M22 = p->J2;
+    k.G1 = (0.5 * p->m1 + m2eq) * p->g * p->l1;
+    k.G2 = 0.5 * p->m2 * p->g * p->l2;
+    k.ks = p->ks;
+    k.c11 = p->c11;
+    k.c12 = p->c12;
+    k.c21 = p->c21;
+    k.c22 = p->c22;
+    return k;
+}
+
+/* Equations of motion given sin/cos of d = theta1 - theta2 and sin theta1, sin theta2. */
+static inline void eom(const coef_t *k, const double *x, double Tm, double sd, double cd,
+                       double s1, double s2, double *dx)
+{
     const double w1 = x[2], w2 = x[3];
-    const double M11 = p->Jm + p->Jd + p->J1 + m2eq * p->l1 * p->l1;
-    const double M12 = b * cd;
-    const double M22 = p->J2;
-    const double spring = p->ks * (x[0] - x[1]);
+    const double M12 = k->b * cd;
+    const double spring = k->ks * (x[0] - x[1]);
     /* Right-hand side: T - c(q, q') - C q' - G(q) - K_s q */
-    const double r1 = Tm - b * sd * w2 * w2 - (p->c11 * w1 + p->c12 * w2) -
-                      (0.5 * p->m1 + m2eq) * p->g * p->l1 * s1 - spring;
-    const double r2 = b * sd * w1 * w1 - (p->c21 * w1 + p->c22 * w2) -
-                      0.5 * p->m2 * p->g * p->l2 * s2 + spring;
-    const double idet = 1.0 / (M11 * M22 - M12 * M12); /* M is positive definite */
+    const double r1 = Tm - k->b * sd * w2 * w2 - (k->c11 * w1 + k->c12 * w2) - k->G1 * s1 - spring;
+    const double r2 = k->b * sd * w1 * w1 - (k->c21 * w1 + k->c22 * w2) - k->G2 * s2 + spring;
+    const double idet = 1.0 / (k->M11 * k->M22 - M12 * M12); /* M is positive definite */
     dx[0] = w1;
     dx[1] = w2;
-    dx[2] = (M22 * r1 - M12 * r2) * idet;
-    dx[3] = (M11 * r2 - M12 * r1) * idet;
+    dx[2] = (k->M22 * r1 - M12 * r2) * idet;
+    dx[3] = (k->M11 * r2 - M12 * r1) * idet;
 }
 
 void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, double *dx)
 {
     const sim_two_link_arm_t *p = params;
     const double d = x[0] - x[1];
-    eom(p, x, clamp_t(p, Tm), sin(d), cos(d), sin(x[0]), sin(x[1]), dx);
+    const coef_t k = coefs(p);
+    eom(&k, x, clamp_t(p, Tm), sin(d), cos(d), sin(x[0]), sin(x[1]), dx);
 }
 
 /* sin and cos of base + e from those of base: e is the small change of an angle between RK4
@@ -90,7 +110,7 @@ static inline void rotate(double s, double co, double e, double *se, double *ce)
 }
 
 typedef struct {
-    const sim_two_link_arm_t *p;
+    coef_t k;
     double th1, th2;       /* angles at the start of the sub-step [rad] */
     double s1, c1, s2, c2; /* their sines and cosines */
 } stage_ctx_t;
@@ -101,7 +121,7 @@ static inline void stage(const stage_ctx_t *c, const double *y, double Tm, doubl
     rotate(c->s1, c->c1, y[0] - c->th1, &s1, &c1);
     rotate(c->s2, c->c2, y[1] - c->th2, &s2, &c2);
     /* d = theta1 - theta2 by the angle-difference identities */
-    eom(c->p, y, Tm, s1 * c2 - c1 * s2, c1 * c2 + s1 * s2, s1, s2, dx);
+    eom(&c->k, y, Tm, s1 * c2 - c1 * s2, c1 * c2 + s1 * s2, s1, s2, dx);
 }
 
 void sim_two_link_arm_advance(const sim_two_link_arm_t *p, double *x, double Tm, double h, int n)
@@ -109,7 +129,7 @@ void sim_two_link_arm_advance(const sim_two_link_arm_t *p, double *x, double Tm,
     const double hs = h / (double)n;
     Tm = clamp_t(p, Tm);
     stage_ctx_t c;
-    c.p = p;
+    c.k = coefs(p);
     c.th1 = x[0];
     c.th2 = x[1];
     c.s1 = sin(x[0]);

@@ -204,8 +204,9 @@ void sim_two_mass_advance(const sim_two_mass_t *p, double *x, int *mode, double 
 {
     const double hs = h / (double)n;
     if (p->C <= 0.0) {
-        const mode_ctx_t c = {p, SIM_MODE_SLIP_POS, 1.0 / p->m1, 1.0 / p->m2};
-        F = clamp_input(p, F);
+        const sim_two_mass_t q = *p; /* a local copy: the state cannot alias the parameters */
+        const mode_ctx_t c = {&q, SIM_MODE_SLIP_POS, 1.0 / q.m1, 1.0 / q.m2};
+        F = clamp_input(&q, F);
         for (int i = 0; i < n; i++) {
             SIM_RK4_STEP(SIM_TWO_MASS_N, derivs_mode, &c, x, F, hs, x);
         }

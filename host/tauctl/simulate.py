@@ -7,9 +7,10 @@ simulator HAL (``firmware/port/native``). :func:`simulate` turns a scenario
 state, loop settings, and a ``tau_loop_cfg_t`` with the gains in firmware formats -- runs it,
 and returns the rows as a :class:`SimResult`. Nothing is simulated in Python.
 
-Gains, delays and full scales come from :mod:`tauctl.quantize` when it provides
-``loop_config``; until then a local conversion with ``tau_gain_from_double`` semantics is used
-(:func:`_local_loop_config`, marked for replacement).
+Gains, delays, Q31 limits and full scales come from :func:`tauctl.quantize.quantize` (the one
+source of firmware numbers, also used by ``tauctl quantize`` and the sampled spectrum); this
+module adds the board side: which coordinate each encoder reads, the virtual encoder of an ideal
+sensor, the setpoint scaling, and ``tau_fblin_cfg_design`` for the linearising laws.
 
 The ctypes mirrors of the C structs are checked member by member against the offsets and sizes
 that the library reports (``tausim_layout_*``), so a change on the C side fails loudly at load.
@@ -18,19 +19,20 @@ that the library reports (``tausim_layout_*``), so a change on the C side fails 
 from __future__ import annotations
 
 import ctypes as C
+import dataclasses
 import math
 import os
 import subprocess
 import tempfile
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import QuantizationError, ScenarioError, SimulationError
+from .errors import ModelError, QuantizationError, ScenarioError, SimulationError
 from .scenario import Scenario
 
 __all__ = [
@@ -42,10 +44,12 @@ __all__ = [
     "state_names",
     "coord_names",
     "STATUS_FAULT_SHIFT",
+    "RANGE_HEADROOM",
 ]
 
 ROOT = Path(__file__).resolve().parents[2]
 STATUS_FAULT_SHIFT = 16  # tausim_fw.h: latched loop faults ride in bits 16..23 of `status`
+RANGE_HEADROOM = 8.0  # position/velocity ranges asked of the quantizer, x its linear defaults
 
 # ----------------------------------------------------------------------------- C mirrors
 _I8, _U8, _I32, _U32, _I64, _U64, _D = (
@@ -686,307 +690,189 @@ def _run_cfg(scn: Scenario, job: _Job, rate: float, duration: float, substeps: i
         job.qd0[i] = qd[i]
 
 
-def _loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
-    """Fill job.loop / job.map: the quantizer's ``loop_config`` if it exists, else the local
-    conversion."""
-    try:
-        from . import quantize  # host-design's quantizer
-    except ImportError:
-        quantize = None
-    if quantize is not None and hasattr(quantize, "loop_config"):
-        return quantize.loop_config(lib, scn, job, rate)  # pragma: no cover - when it lands
-    return _local_loop_config(lib, scn, job, rate)
-
-
-# --- TEMPORARY local quantization (replace with tauctl.quantize when it lands) -------------
-# Semantics follow tau_gain_from_double (firmware/src/tau_fixed.c): value = m * 2^-s, round to
-# nearest, |m| < 2^31; gains used in one accumulator share one shift, chosen as large as the
-# largest gain allows, lowered until the mantissa sum rule of the controller holds.
-
-
 def _gain(lib: C.CDLL, v: float, name: str, s_min: int = 0) -> _Gain:
     g = _Gain()
     err = lib.tau_gain_from_double(float(v), s_min, C.byref(g))
     if err != 0:
-        raise QuantizationError(f"{name} = {v:g} (firmware units) is not representable as m*2^-s")
+        raise QuantizationError(f"{name} = {v:g} is not representable as a scaled gain m*2^-s")
     return g
 
 
-def _common(
-    values: Mapping[str, float],
-    *,
-    s_max: int = _SHIFT_MAX,
-    s_min: int = _GAIN_ACC_SHIFT_MIN,
-    mant_sum_max: int = _MANT_SUM_MAX,
-    min_bits: int = 24,
-) -> dict[str, _Gain]:
-    nz = {k: v for k, v in values.items() if v != 0.0}
-    if any(not math.isfinite(v) for v in values.values()):
-        bad = next(k for k, v in values.items() if not math.isfinite(v))
-        raise QuantizationError(f"{bad} is not finite")
-    if nz:
-        s = min(s_max, min(math.floor(math.log2((2**31 - 1) / abs(v))) for v in nz.values()))
-    else:
-        s = s_max
-    while s >= s_min and sum(abs(round(v * 2.0**s)) for v in nz.values()) >= mant_sum_max:
-        s -= 1
-    if s < s_min:
-        big = max(nz, key=lambda k: abs(nz[k]))
-        raise QuantizationError(
-            f"{big} = {nz[big]:g} (firmware units) is too large for an accumulator gain "
-            f"(|g| < 2^{31 - s_min}); choose larger full scales"
-        )
-    out = {}
-    for k, v in values.items():
-        m = round(v * 2.0**s)
-        if v != 0.0 and abs(m) < 2 ** (min_bits - 1):
-            raise QuantizationError(
-                f"{k} = {v:g} (firmware units) keeps {abs(m).bit_length()} significant bits at "
-                f"the common shift {s} (the firmware needs {min_bits}); the gains of one law "
-                "span too many octaves"
-            )
-        g = _Gain()
-        g.m, g.s = m, s
-        out[k] = g
-    return out
+def _cfg_gain(qg) -> _Gain:
+    """A quantized gain (tauctl.quantize.QuantizedGain) as the controller config holds it."""
+    g = _Gain()
+    g.m, g.s = qg.cfg_sign * qg.m, qg.s
+    return g
 
 
-def _q31(x: float) -> int:
-    """A fraction of full scale in Q31, saturated (x = 1 gives Q31_MAX)."""
-    v = round(x * 2.0**31)
-    return max(-_Q31_MAX, min(_Q31_MAX, v))
-
-
-def _samples(tau: float, rate: float, name: str) -> int:
-    """A delay [s] as ceil(tau * rate) periods (DESIGN.md: a ring buffer of ceil(tau f_s)
-    samples; exact multiples kept to 1e-9), as tauctl.sampled.integer_delay does."""
-    x = tau * rate
-    k = int(math.ceil(x - 1e-9 * max(1.0, x)))
-    if k > 65535:
-        raise QuantizationError(
-            f"{name} = {tau:g} s is {k} periods (> 65535, the delay line limit)"
-        )
-    return int(k)
-
-
-def _local_loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
-    return _local_loop_config_at(lib, scn, job, rate)
-
-
-def _local_loop_config_at(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
+def _encoders(scn: Scenario) -> tuple[list[int], int]:
+    """Plant coordinate read by each of the two encoder channels (-1: none), and the loop's
+    channel for the single-axis laws."""
     pl, ctl = scn.plant, scn.controller
-    assert pl is not None and ctl is not None
-    kind = ctl.kind
-    Ts = 1.0 / rate
-    period_us = max(1, round(1e6 * Ts))
-    cfg = job.loop
-    lib.tau_loop_cfg_default(C.byref(cfg), period_us)
-    m = job.map
     nq = pl.n_coords
-    rotary = pl.model in _ROTARY
-    span = 2.0 * math.pi if rotary else 1.0
-
-    # ---- which coordinates the two encoders read
+    kind = ctl.kind
     if pl.model == "linear":
-        meas = pl.params["measured"]
-        others = [i for i in range(nq) if i != meas]
-        enc = [meas, others[0] if others else -1]
         if kind == "receptance":
-            enc = [0, 1 if nq > 1 else -1]
             if nq > 2:
                 raise ScenarioError(
                     "controller.f",
                     "at most 2 coordinates for the firmware receptance law (2 encoders)",
                     f"{nq} coordinates",
                 )
-    else:
-        enc = [0, 1 if nq > 1 else -1]
-    channel = 0
-    if kind in ("pd", "pid_tdf"):
-        ch = ctl["channel"]
-        if pl.model == "linear":
-            if ch != pl.params["measured"]:
-                enc = [ch] + [i for i in range(nq) if i != ch][:1]
-                enc += [-1] * (2 - len(enc))
+            return [0, 1 if nq > 1 else -1], 0
+        ch = ctl["channel"] if kind in ("pd", "pid_tdf") else pl.params["measured"]
+        others = [i for i in range(nq) if i != ch]
+        return [ch, others[0] if others else -1], 0
+    enc = [0, 1 if nq > 1 else -1]
+    return enc, (ctl["channel"] if kind in ("pd", "pid_tdf") else 0)
+
+
+def _loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str, Any]:
+    """Fill job.loop (tau_loop_cfg_t) and job.map from :func:`tauctl.quantize.quantize`: its
+    full scales, gains on each controller's grid, integer delays and Q31 limits; here only the
+    board side is added (encoder channels, the virtual encoder of an ideal sensor, setpoint
+    scaling) and, for the linearising controllers, ``tau_fblin_cfg_design`` at the quantizer's
+    z scales."""
+    from . import quantize as qz
+
+    sc = scn
+    if rate != scn.loop.rate:
+        sc = dataclasses.replace(scn, loop=dataclasses.replace(scn.loop, rate=rate))
+    u_fs = None
+    try:
+        fwc = qz.quantize(sc, spectrum=False)
+    except ModelError as exc:
+        if "u_fs" not in str(exc):
+            raise
+        u_fs = _actuator_full_scale(sc)
+        fwc = qz.quantize(sc, spectrum=False, u_fs=u_fs)
+    if sc.controller.kind not in ("fblin_pr", "fblin_fs"):
+        # The quantizer's default ranges are the linear regime's (2x the reference or initial
+        # offset); a simulation must also carry overshoot, limit cycles and divergence up to the
+        # bound without tripping the loop's range faults, so ask for RANGE_HEADROOM more.
+        fwc = qz.quantize(
+            sc,
+            spectrum=False,
+            u_fs=u_fs,
+            pos_range=[RANGE_HEADROOM * x for x in fwc.scales.pos],
+            vel_range=[RANGE_HEADROOM * x for x in fwc.scales.vel],
+        )
+    pl, ctl = sc.plant, sc.controller
+    kind = ctl.kind
+    Ts = 1.0 / rate
+    period_us = max(1, round(1e6 * Ts))
+    cfg, m = job.loop, job.map
+    lib.tau_loop_cfg_default(C.byref(cfg), period_us)
+    enc, channel = _encoders(sc)
+    rotary = pl.model in _ROTARY
+    span = 2.0 * math.pi if rotary else 1.0
+    sc_ = fwc.scales
+    z = tuple(sc_.z)
+    pos_c, vel_c = [], []
+    for c in range(2):
+        j = enc[c] if enc[c] >= 0 else 0
+        if z:  # tau_fblin reads x = (x1, x2, x3, x4) in (P, W, P, W)
+            pos_c.append(z[0])
+            vel_c.append(z[1])
         else:
-            channel = ch
+            pos_c.append(sc_.pos[j])
+            vel_c.append(sc_.vel[j])
+    cpr = sc.sensor.encoder_cpr
     for c in range(2):
         m.enc_coord[c] = enc[c]
-    cfg.channel = channel
-
-    # ---- full scales
-    ref = scn.reference
-    amp = abs(ref.amplitude)
-    if ref.kind == "ramp":
-        amp = max(amp, abs(ref.velocity) * (scn.sim.duration + ref.t0))
-    q0 = max([abs(v) for v in scn.initial.q] + [0.0])
-    if kind in ("fblin_pr", "fblin_fs"):
-        sc = _FblinScales()
-        lib.tau_fblin_scales_default(C.byref(sc))
-        pos_fs = [sc.pos, sc.pos]
-        vel_fs = [sc.vel, sc.vel]
-    else:
-        base = max(amp, q0)
-        if base == 0.0:
-            base = 0.5 if rotary else 0.125
-        pos_fs_v = 2.0 ** math.ceil(math.log2(8.0 * base))  # >= 8x the expected excursion
-        pos_fs = [pos_fs_v, pos_fs_v]
-        # velocity full scale W = P w: range first (w = a quarter of the position full scale
-        # per period), lowered until the law's position and velocity gains fit the firmware's
-        # 24-bit rule together (all within 2^6 of each other)
-        w = _velocity_ratio(ctl, rate)
-        vel_fs = [pos_fs_v * w] * 2
-    u_fs = _actuator_full_scale(scn, pos_fs, vel_fs)
-
-    cpr = scn.sensor.encoder_cpr
-    per_count = []
-    for c in range(2):
-        if cpr > 0:
-            cpu = cpr / span
-        else:
-            cpu = 2.0**31 / pos_fs[c]  # ideal sensor: one count per Q31 LSB of position
+        cpu = cpr / span if cpr > 0 else 2.0**31 / pos_c[c]  # ideal: a count per Q31 LSB
         m.counts_per_unit[c] = cpu
-        per_count.append(1.0 / cpu)
         cfg.enc_offset[c] = 0
-        cfg.enc_scale[c] = _gain(lib, 2.0**31 * per_count[c] / pos_fs[c], "enc_scale")
-        cfg.vel_scale[c] = _gain(lib, 2.0**31 * per_count[c] / (vel_fs[c] * Ts), "vel_scale")
+        cfg.enc_scale[c] = _gain(lib, 2.0**31 / (cpu * pos_c[c]), f"enc_scale[{c}]")
+        cfg.vel_scale[c] = _gain(lib, 2.0**31 / (cpu * vel_c[c] * Ts), f"vel_scale[{c}]")
         cfg.pos_limit[c] = _Q31_MAX
         cfg.vel_limit[c] = _Q31_MAX
-    cfg.vel_alpha = _q31(scn.sensor.velocity_beta)
-    if scn.sensor.velocity == "exact":
+    if sc.sensor.velocity == "exact":
         raise ScenarioError(
             "sensor.velocity",
             '"difference" (the firmware loop estimates rates from encoder counts; it has no '
-            "tachometer input yet)",
+            "tachometer input)",
             "exact",
         )
+    q = fwc.q31
+    cfg.vel_alpha = q["vel_alpha"]
     cfg.n_analog = 0
     m.n_analog = 0
     for i in range(5):
         cfg.ref_limit[i] = _Q31_MAX
     cfg.u_ff_limit = _Q31_MAX
-    cfg.watchdog_ticks = 0  # no host feeding the watchdog in a simulation
+    cfg.watchdog_ticks = 0  # nobody feeds the command watchdog in a simulation
+    cfg.kind = _LOOP_KIND[kind]
+    cfg.channel = channel
+    u_fs = sc_.u
     m.u_ff = 0.0
     m.u_fs = u_fs
     m.period_us = period_us
+    if "u_min" in q:  # the loop clamps the actuator command too (pd saturates itself at Q)
+        cfg.u_min, cfg.u_max = q["u_min"], q["u_max"]
+    else:
+        cfg.u_min, cfg.u_max = -_Q31_MAX, _Q31_MAX
 
-    lo, hi = -1.0, 1.0
-    if ctl.get("u_max", 0.0) != 0.0 or ctl.get("u_min", 0.0) != 0.0:
-        lo, hi = ctl["u_min"] / u_fs, ctl["u_max"] / u_fs
-    cfg.u_min, cfg.u_max = _q31(max(-1.0, lo)), _q31(min(1.0, hi))
-    cfg.kind = _LOOP_KIND[kind]
-
-    # ---- setpoint mapping: which reference derivative feeds r[i]
+    # setpoint: which reference derivative feeds r[i], in which full scale
     tracks1 = pl.model in ("two_mass", "two_link_arm")
-    src = [-1] * 5
-    fs = [1.0] * 5
+    src, fs = [-1] * 5, [1.0] * 5
     if kind in ("pd", "pid_tdf"):
-        src[:2] = [0, 1]
-        fs[:2] = [pos_fs[channel], vel_fs[channel]]
+        src[:2], fs[:2] = (
+            [0, 1],
+            [
+                pos_c[0 if pl.model == "linear" else channel],
+                vel_c[0 if pl.model == "linear" else channel],
+            ],
+        )
     elif kind in ("pr", "receptance"):
         src[:4] = [0, 1, 0 if tracks1 else -1, 1 if tracks1 else -1]
-        fs[:4] = [pos_fs[0], vel_fs[0], pos_fs[1], vel_fs[1]]
+        fs[:4] = [pos_c[0], vel_c[0], pos_c[1], vel_c[1]]
     elif kind in ("fblin_pr", "fblin_fs"):
-        src = [0, 1, 2, 3, 4]
-        fs = [sc.pos, sc.vel, sc.z3, sc.z4, sc.u]
+        src, fs = [0, 1, 2, 3, 4], list(z)
     for i in range(5):
         m.sp_src[i] = src[i]
         m.sp_fs[i] = fs[i]
 
-    fw: dict[str, Any] = {
-        "quantizer": "local (tau_gain_from_double semantics; tauctl.quantize not available)",
-        "loop_kind": kind,
-        "pos_fs": pos_fs,
-        "vel_fs": vel_fs,
-        "u_fs": u_fs,
-        "counts_per_unit": [m.counts_per_unit[0], m.counts_per_unit[1]],
-    }
-    cd = 1 if scn.loop.computation_delay else 0
-    c = cfg.ctrl
+    g, d, c = fwc.gains, fwc.delays, cfg.ctrl
     if kind == "pd":
-        P, W = pos_fs[channel], vel_fs[channel]
-        Q = ctl["Q"]
-        g = _common({"pd.kp": ctl["kp"] * P / u_fs, "pd.kd": ctl["kd"] * W / u_fs})
-        c.pd.kp, c.pd.kd = g["pd.kp"], g["pd.kd"]
-        c.pd.q = _q31(Q / u_fs) if Q > 0 else _Q31_MAX
-        # the computation delay (one period, hardware) comes on top of the delay line
-        c.pd.delay = _samples(ctl["tau"], rate, "controller.tau")
-        # Q = 0: no saturation but the full scale, which is a clamp, not a tanh
-        c.pd.sat = _PD_SAT[ctl["saturation"]] if Q > 0 else _PD_SAT["clamp"]
-        fw["delay_samples"] = {"pd": c.pd.delay, "computation": cd}
-        fw["gains"] = {k: (v.m, v.s) for k, v in g.items()}
-    elif kind == "pid_tdf":
-        P = pos_fs[channel]
-        g = _common(
-            {
-                "pid.kp": ctl["kp"] * P / u_fs,
-                "pid.kd": ctl["kd"] * P / (u_fs * Ts),
-                "pid.k0": ctl["K0"] * P / u_fs,
-            },
-            mant_sum_max=_PID_MANT_SUM_MAX,
-            s_max=_PID_SHIFT_MAX,
-        )
-        c.pid.kp, c.pid.kd, c.pid.k0 = g["pid.kp"], g["pid.kd"], g["pid.k0"]
-        s0 = g["pid.kp"].s
-        ki = ctl["ki"] * Ts * P / u_fs
-        c.pid.ki = _gain(lib, ki, "pid.ki", s_min=s0) if ki != 0.0 else _Gain(0, s0)
-        c.pid.delay = _samples(ctl["T"], rate, "controller.T")
-        c.pid.u_min, c.pid.u_max = cfg.u_min, cfg.u_max
-        fhz = ctl["d_filter_hz"]
-        c.pid.d_beta = _q31(1.0 - math.exp(-2.0 * math.pi * fhz * Ts)) if fhz > 0 else _Q31_MAX
-        aw = ctl["anti_windup"]
-        c.pid.aw = _PID_AW.get(aw, 0)
-        c.pid.kb = _q31(ctl["kb"]) if aw == "backcalc" else 0
-        fw["delay_samples"] = {"pid_tdf": c.pid.delay}
-        fw["gains"] = {k: (v.m, v.s) for k, v in g.items()} | {"pid.ki": (c.pid.ki.m, c.pid.ki.s)}
+        c.pd.kp, c.pd.kd = _cfg_gain(g["kp"]), _cfg_gain(g["kd"])
+        c.pd.q = q["Q"]
+        c.pd.delay = d["tau"].samples
+        c.pd.sat = _PD_SAT[fwc.options.get("saturation", "clamp")]
     elif kind in ("pr", "fblin_pr"):
-        if kind == "pr":
-            scales = [pos_fs[0], vel_fs[0], pos_fs[1], vel_fs[1]]
-            out_fs = u_fs
-        else:
-            scales = [sc.pos, sc.vel, sc.z3, sc.z4]
-            out_fs = sc.u
-        g = _common(
-            {
-                "pr.k0": -ctl["kp"] * scales[0] / out_fs,
-                "pr.k2": -ctl["alpha1"] * scales[2] / out_fs,
-                "pr.k3": -ctl["alpha2"] * scales[3] / out_fs,
-                "pr.r0": ctl["kr"] * scales[0] / out_fs,
-            }
-        )
         c.pr.n_states = 4
-        c.pr.k[0], c.pr.k[2], c.pr.k[3] = g["pr.k0"], g["pr.k2"], g["pr.k3"]
-        c.pr.k[1] = _Gain(0, g["pr.k0"].s)
+        c.pr.k[0] = _cfg_gain(g["kp"])
+        c.pr.k[1] = _Gain(0, g["kp"].s)
+        c.pr.k[2] = _cfg_gain(g["alpha1"])
+        c.pr.k[3] = _cfg_gain(g["alpha2"])
         c.pr.n_delayed = 1
-        c.pr.d[0].r = g["pr.r0"]
+        c.pr.d[0].r = _cfg_gain(g["kr"])
         c.pr.d[0].src = 0
-        c.pr.d[0].delay = _samples(ctl["tau"], rate, "controller.tau")
-        c.pr.u_min, c.pr.u_max = (
-            (-_Q31_MAX, _Q31_MAX)
-            if kind == "fblin_pr"
-            else (
-                cfg.u_min,
-                cfg.u_max,
-            )
-        )
-        fw["delay_samples"] = {"pr": c.pr.d[0].delay}
-        fw["gains"] = {k: (v.m, v.s) for k, v in g.items()}
+        c.pr.d[0].delay = d["tau"].samples
+        if kind == "pr":
+            c.pr.u_min, c.pr.u_max = q["u_min"], q["u_max"]
+        else:  # the PR output is u in Z5; the voltage is clamped by tau_fblin's v_max
+            c.pr.u_min, c.pr.u_max = -_Q31_MAX, _Q31_MAX
+    elif kind == "pid_tdf":
+        c.pid.kp, c.pid.kd = _cfg_gain(g["kp"]), _cfg_gain(g["kd"])
+        c.pid.ki, c.pid.k0 = _cfg_gain(g["ki"]), _cfg_gain(g["K0"])
+        c.pid.delay = d["T"].samples
+        c.pid.u_min, c.pid.u_max = q["u_min"], q["u_max"]
+        c.pid.d_beta = q["d_beta"]
+        c.pid.kb = q["kb"]
+        c.pid.aw = _PID_AW.get(str(fwc.options.get("anti_windup")), 0)
     elif kind == "receptance":
-        n = min(nq, 2)
-        vals = {}
-        for i in range(n):
-            vals[f"rec.f{i}"] = ctl["f"][i] * vel_fs[i] / u_fs
-            vals[f"rec.g{i}"] = ctl["g"][i] * pos_fs[i] / u_fs
-        g = _common(vals)
+        n = sum(1 for k in g if k.startswith("f["))
         c.rec.n = n
         for i in range(n):
-            c.rec.f[i] = g[f"rec.f{i}"]
-            c.rec.g[i] = g[f"rec.g{i}"]
-        c.rec.delay_f = _samples(ctl["tau_f"], rate, "controller.tau_f")
-        c.rec.delay_g = _samples(ctl["tau_g"], rate, "controller.tau_g")
-        c.rec.u_min, c.rec.u_max = cfg.u_min, cfg.u_max
-        fw["delay_samples"] = {"tau_f": c.rec.delay_f, "tau_g": c.rec.delay_g}
-        fw["gains"] = {k: (v.m, v.s) for k, v in g.items()}
+            c.rec.f[i] = _cfg_gain(g[f"f[{i}]"])
+            c.rec.g[i] = _cfg_gain(g[f"g[{i}]"])
+        c.rec.delay_f = d["tau_f"].samples
+        c.rec.delay_g = d["tau_g"].samples
+        c.rec.u_min, c.rec.u_max = q["u_min"], q["u_max"]
+    elif kind == "fblin_fs":
+        for i in range(4):
+            c.fs.beta[i] = _cfg_gain(g[f"beta[{i}]"])
     if kind in ("fblin_pr", "fblin_fs"):
         p = pl.params
         fp = _FblinPlant()
@@ -995,81 +881,43 @@ def _local_loop_config_at(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) ->
         )
         if err != 0:
             raise QuantizationError(f"tau_fblin_plant_from_physical: {_ERRS.get(err, err)}")
-        sc.out = u_fs
-        v_max = min(u_fs, abs(ctl["u_max"]) if ctl.get("u_max", 0.0) else u_fs)
-        err = lib.tau_fblin_cfg_design(C.byref(fp), C.byref(sc), v_max, C.byref(c.fblin))
+        fsc = _FblinScales(z[0], z[1], z[2], z[3], z[4], u_fs)
+        v_max = u_fs * max(abs(q["u_min"]), abs(q["u_max"])) / 2.0**31
+        err = lib.tau_fblin_cfg_design(C.byref(fp), C.byref(fsc), v_max, C.byref(c.fblin))
         if err != 0:
             raise QuantizationError(
                 f"tau_fblin_cfg_design: {_ERRS.get(err, err)} (a linearising coefficient does not "
-                "fit its format at the default scales)"
+                f"fit its format at the z scales {z})"
             )
-        if kind == "fblin_fs":
-            beta = (_D * 4)(*ctl["beta"])
-            err = lib.tau_fblin_fs_design(C.byref(beta), C.byref(sc), C.byref(c.fs))
-            if err != 0:
-                raise QuantizationError(f"tau_fblin_fs_design: {_ERRS.get(err, err)}")
-        fw["fblin_scales"] = {
-            "P": sc.pos,
-            "W": sc.vel,
-            "Z3": sc.z3,
-            "Z4": sc.z4,
-            "Z5": sc.u,
-            "U": sc.out,
-        }
-    return fw
+    out = fwc.to_dict()
+    out.pop("spectrum", None)
+    out["board"] = {
+        "enc_coord": enc,
+        "counts_per_unit": [m.counts_per_unit[0], m.counts_per_unit[1]],
+        "pos_fs": pos_c,
+        "vel_fs": vel_c,
+        "u_fs": u_fs,
+        "setpoint_src": src,
+    }
+    return out
 
 
-def _gain_groups(ctl) -> tuple[list[float], list[float]]:
-    """|gains| of a law on positions and on velocities (those sharing one accumulator)."""
-    if ctl.kind == "pd":
-        return [abs(ctl["kp"])], [abs(ctl["kd"])]
-    if ctl.kind == "receptance":
-        return [abs(v) for v in ctl["g"]], [abs(v) for v in ctl["f"]]
-    if ctl.kind == "pr":
-        return [abs(ctl["kp"]), abs(ctl["kr"]), abs(ctl["alpha1"])], [abs(ctl["alpha2"])]
-    return [], []
-
-
-def _velocity_ratio(ctl, rate: float) -> float:
-    """W / P [1/s], a power of two: the largest <= rate/4 for which the position gains (times P)
-    and the velocity gains (times W) lie within 2^6 of each other, so that they keep the 24
-    significant bits the firmware requires at one common shift; rate/4 when no such ratio exists
-    (the quantization then names the gain that does not fit)."""
-    a, b = _gain_groups(ctl)
-    a = [v for v in a if v > 0]
-    b = [v for v in b if v > 0]
-    w = 2.0 ** math.floor(math.log2(rate / 4.0))
-    if not a or not b:
-        return w
-    for _ in range(40):
-        vals = a + [v * w for v in b]
-        if max(vals) / min(vals) <= 64.0:  # 2^6: room for the power-of-two shift grid
-            return w
-        w *= 0.5
-    return 2.0 ** math.floor(math.log2(rate / 4.0))
-
-
-def _actuator_full_scale(scn: Scenario, pos_fs: Sequence[float], vel_fs: Sequence[float]) -> float:
-    """The actuator full scale [plant input units]: the tightest stated limit, else a generous
-    bound from the gains and the expected excursion."""
+def _actuator_full_scale(scn: Scenario) -> float:
+    """A generous actuator full scale [plant input units] for a scenario that states no limit:
+    4x the command of the law for an error of the reference amplitude (or a 0.1 m / 1 rad
+    excursion), rounded up to a power of two."""
     ctl, pl = scn.controller, scn.plant
-    cands = []
-    if scn.actuator.limit > 0:
-        cands.append(scn.actuator.limit)
     if pl.model == "two_link_arm":
-        cands.append(0.4)
-    if ctl.get("u_max", 0.0) or ctl.get("u_min", 0.0):
-        cands.append(max(abs(ctl["u_min"]), abs(ctl["u_max"])))
-    if ctl.kind == "pd" and ctl["Q"] > 0:
-        cands.append(ctl["Q"])
-    if cands:
-        return float(min(cands))
+        return 0.4  # the motor's limit
     if ctl.kind in ("fblin_pr", "fblin_fs"):
         return 24.0  # tau_fblin_scales_default U
-    # No limit anywhere: the largest command the law produces for an error of 1/8 of the
-    # position full scale, times 4 headroom, rounded up to a power of two.
-    P = pos_fs[0] / 8.0
-    W = vel_fs[0] / 64.0
+    amp = abs(scn.reference.amplitude)
+    if scn.reference.kind == "ramp":
+        amp = max(amp, abs(scn.reference.velocity) * 0.1)
+    P = max(amp, max([abs(v) for v in scn.initial.q] + [0.0])) or (
+        1.0 if pl.model in _ROTARY else 0.1
+    )
+    W = P * 100.0
     if ctl.kind == "pd":
         est = abs(ctl["kp"]) * P + abs(ctl["kd"]) * W
     elif ctl.kind == "pid_tdf":
@@ -1080,11 +928,7 @@ def _actuator_full_scale(scn: Scenario, pos_fs: Sequence[float], vel_fs: Sequenc
         est = sum(abs(x) for x in ctl["g"]) * P + sum(abs(x) for x in ctl["f"]) * W
     else:
         est = 1.0
-    est = max(est * 4.0, 1e-6)
-    return float(2.0 ** math.ceil(math.log2(est)))
-
-
-# --- end of the temporary local quantization -----------------------------------------------
+    return float(2.0 ** math.ceil(math.log2(max(est * 4.0, 1e-6))))
 
 
 def simulate(

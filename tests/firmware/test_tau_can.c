@@ -838,6 +838,71 @@ static void test_tx_queue_full_is_counted(void **state)
     tx_full = false;
 }
 
+static void test_poll_takes_at_most_a_batch_of_frames_from_the_hal(void **state)
+{
+    (void)state;
+    for (unsigned i = 0; i < 40; i++) {
+        rxq[rx_head++ % RXQ] = frame(31, 0, NULL); /* 40 undefined commands */
+    }
+    tau_can_poll(&can);
+    assert_int_equal(can.n.rejected[TAU_CAN_REJ_ID], TAU_CAN_RX_PER_POLL);
+    tau_can_poll(&can);
+    assert_int_equal(can.n.rejected[TAU_CAN_REJ_ID], 40);
+    rxq[rx_head++ % RXQ] = frame(TAU_CAN_DB_ESTOP_FRAME_ID, 0, NULL);
+    period();
+    assert_true((tau_loop_faults(&loop) & TAU_LOOP_FAULT_ESTOP) != 0u);
+}
+
+static void test_commands_needing_the_config_wait_for_another_editor(void **state)
+{
+    (void)state;
+    /* another thread-side user (e.g. a live-tuning link) holds the loop's edit slot */
+    tau_loop_cfg_t *other = tau_loop_cfg_begin(&loop);
+    assert_non_null(other);
+    assert_int_equal(send_param(TAU_CAN_DB_SET_PARAM_INDEX_U_MAX_CHOICE, 1 << 30, 31, 1),
+                     TAU_CAN_REJ_STATE);
+    assert_int_equal(send_link(0, 50), TAU_CAN_REJ_STATE);
+    assert_int_equal(send_ctrl(TAU_LOOP_CTRL_PD, 0), TAU_CAN_REJ_STATE);
+    assert_int_equal(last_error().detail, TAU_CAN_STATE_IDLE);
+    /* commands that do not touch the config still work */
+    assert_int_equal(send_setpoint(5, 6), TAU_CAN_OK);
+    tau_loop_cfg_abort(&loop);
+    assert_int_equal(send_param(TAU_CAN_DB_SET_PARAM_INDEX_U_MAX_CHOICE, 1 << 30, 31, 1),
+                     TAU_CAN_OK);
+}
+
+static void test_integer_parameters_at_large_shifts(void **state)
+{
+    (void)state;
+    assert_int_equal(send_param(TAU_CAN_DB_SET_PARAM_INDEX_ENC_OFFSET0_CHOICE, 5, 40, 0),
+                     TAU_CAN_REJ_RANGE); /* 5 * 2^-40 is not an integer */
+    assert_int_equal(send_param(TAU_CAN_DB_SET_PARAM_INDEX_ENC_OFFSET0_CHOICE, 0, 40, 1),
+                     TAU_CAN_OK);
+    assert_int_equal(send_param(TAU_CAN_DB_SET_PARAM_INDEX_PD_DELAY_CHOICE, 12 << 20, 20, 1),
+                     TAU_CAN_OK);
+    tick();
+    assert_int_equal(tau_loop_cfg_active(&loop)->enc_offset[0], 0);
+    assert_int_equal(tau_loop_cfg_active(&loop)->ctrl.pd.delay, 12);
+}
+
+static void test_nothing_periodic_before_the_first_tick(void **state)
+{
+    (void)state;
+    tau_loop_t fresh;
+    tau_loop_storage_t st;
+    for (unsigned i = 0; i < 4; i++) {
+        st.buf[i] = dbuf[i];
+        st.capacity[i] = 64;
+    }
+    assert_int_equal(tau_loop_init(&fresh, &lcfg, &st), TAU_OK);
+    tau_can_t c;
+    assert_int_equal(tau_can_init(&c, &ccfg, &fresh), TAU_OK);
+    assert_int_equal(tau_can_state(&c), TAU_CAN_STATE_IDLE);
+    unsigned before = n_tx;
+    tau_can_periodic(&c);
+    assert_int_equal(n_tx, before);
+}
+
 static void test_init_checks_arguments(void **state)
 {
     (void)state;
@@ -876,6 +941,10 @@ int main(void)
         cmocka_unit_test_setup(test_pd_runs_after_gains_over_can, setup),
         cmocka_unit_test_setup(test_heartbeat_and_telemetry_schedule, setup),
         cmocka_unit_test_setup(test_tx_queue_full_is_counted, setup),
+        cmocka_unit_test_setup(test_poll_takes_at_most_a_batch_of_frames_from_the_hal, setup),
+        cmocka_unit_test_setup(test_commands_needing_the_config_wait_for_another_editor, setup),
+        cmocka_unit_test_setup(test_integer_parameters_at_large_shifts, setup),
+        cmocka_unit_test_setup(test_nothing_periodic_before_the_first_tick, setup),
         cmocka_unit_test_setup(test_init_checks_arguments, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

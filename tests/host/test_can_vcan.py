@@ -48,6 +48,9 @@ def _socketcan_ok() -> str | None:
 
 
 _why = _socketcan_ok()
+if CHANNEL and _why:
+    # inside the test VM nothing may be skipped: a missing interface or driver is a failure
+    raise RuntimeError(_why)
 pytestmark = pytest.mark.skipif(_why is not None, reason=_why or "")
 
 

@@ -203,33 +203,17 @@ static tau_err_t param_write(tau_loop_cfg_t *cfg, const param_t *p, int32_t m, u
 
 /* ------------------------------------------------------------------ helpers */
 
-/* DBC length of every command the driver accepts (a received DLC above 8 matches none). */
-static const uint8_t cmd_len[TAU_CAN_CMD_MASK + 1u] = {
-    [TAU_CAN_DB_ESTOP_FRAME_ID] = TAU_CAN_DB_ESTOP_LENGTH,
-    [TAU_CAN_DB_CLEAR_FAULTS_FRAME_ID] = TAU_CAN_DB_CLEAR_FAULTS_LENGTH,
-    [TAU_CAN_DB_SET_CONTROLLER_FRAME_ID] = TAU_CAN_DB_SET_CONTROLLER_LENGTH,
-    [TAU_CAN_DB_SET_PARAM_FRAME_ID] = TAU_CAN_DB_SET_PARAM_LENGTH,
-    [TAU_CAN_DB_SET_LINK_FRAME_ID] = TAU_CAN_DB_SET_LINK_LENGTH,
-    [TAU_CAN_DB_SETPOINT_FRAME_ID] = TAU_CAN_DB_SETPOINT_LENGTH,
-    [TAU_CAN_DB_FEED_FORWARD_FRAME_ID] = TAU_CAN_DB_FEED_FORWARD_LENGTH,
+/* For every command the driver accepts (host -> driver), its DBC length + 1; 0 for every other
+ * command number (undefined, or sent by the driver). A received DLC above 8 matches none. */
+static const uint8_t cmd_len1[TAU_CAN_CMD_MASK + 1u] = {
+    [TAU_CAN_DB_ESTOP_FRAME_ID] = TAU_CAN_DB_ESTOP_LENGTH + 1u,
+    [TAU_CAN_DB_CLEAR_FAULTS_FRAME_ID] = TAU_CAN_DB_CLEAR_FAULTS_LENGTH + 1u,
+    [TAU_CAN_DB_SET_CONTROLLER_FRAME_ID] = TAU_CAN_DB_SET_CONTROLLER_LENGTH + 1u,
+    [TAU_CAN_DB_SET_PARAM_FRAME_ID] = TAU_CAN_DB_SET_PARAM_LENGTH + 1u,
+    [TAU_CAN_DB_SET_LINK_FRAME_ID] = TAU_CAN_DB_SET_LINK_LENGTH + 1u,
+    [TAU_CAN_DB_SETPOINT_FRAME_ID] = TAU_CAN_DB_SETPOINT_LENGTH + 1u,
+    [TAU_CAN_DB_FEED_FORWARD_FRAME_ID] = TAU_CAN_DB_FEED_FORWARD_LENGTH + 1u,
 };
-
-/* Commands the driver accepts (host -> driver), by command number. */
-static bool is_command(uint32_t cmd)
-{
-    switch (cmd) {
-    case TAU_CAN_DB_ESTOP_FRAME_ID:
-    case TAU_CAN_DB_CLEAR_FAULTS_FRAME_ID:
-    case TAU_CAN_DB_SET_CONTROLLER_FRAME_ID:
-    case TAU_CAN_DB_SET_PARAM_FRAME_ID:
-    case TAU_CAN_DB_SET_LINK_FRAME_ID:
-    case TAU_CAN_DB_SETPOINT_FRAME_ID:
-    case TAU_CAN_DB_FEED_FORWARD_FRAME_ID:
-        return true;
-    default:
-        return false;
-    }
-}
 
 static void inc(uint32_t *n)
 {
@@ -241,12 +225,6 @@ static void inc(uint32_t *n)
 static uint16_t sat16(uint32_t n)
 {
     return (n > UINT16_MAX) ? (uint16_t)UINT16_MAX : (uint16_t)n;
-}
-
-/* Ticks for a time in ms, rounded up, at least 1 (the loop's rounding, one rule for both). */
-static uint32_t ms_to_ticks(uint32_t ms, uint32_t period_us)
-{
-    return tau_loop_watchdog_ticks(ms, period_us);
 }
 
 static void send(tau_can_t *c, uint32_t cmd, const uint8_t *data, int len)
@@ -313,13 +291,6 @@ static uint8_t reject_err(tau_can_t *c, const tau_hal_can_frame_t *f, tau_err_t 
     return reject(c, f, TAU_CAN_REJ_CONFIG, (uint8_t)(-err));
 }
 
-static bool loop_enabled(const tau_can_t *c)
-{
-    tau_loop_telemetry_t t;
-    return tau_loop_telemetry_read(c->loop, &t) == TAU_OK &&
-           (t.status & TAU_LOOP_STATUS_ENABLED) != 0u;
-}
-
 static bool beyond(tau_q31_t x, tau_q31_t limit)
 {
     return tau_q31_abs(x) > limit;
@@ -338,7 +309,7 @@ static uint8_t on_set_controller(tau_can_t *c, const tau_hal_can_frame_t *f)
     if (!tau_can_db_set_controller_enable_is_in_range(m.enable)) {
         return reject(c, f, TAU_CAN_REJ_RANGE, 2u);
     }
-    bool running = loop_enabled(c);
+    bool running = tau_loop_enabled(c->loop);
     const tau_loop_cfg_t *now = (c->shadow != NULL) ? c->shadow : tau_loop_cfg_active(c->loop);
     bool same = (uint8_t)now->kind == m.controller;
     if (m.enable != 0u) {
@@ -410,7 +381,7 @@ static uint8_t on_set_link(tau_can_t *c, const tau_hal_can_frame_t *f)
     if (!tau_can_db_set_link_watchdog_ms_is_in_range(m.watchdog_ms)) {
         return reject(c, f, TAU_CAN_REJ_RANGE, 2u);
     }
-    uint32_t ticks = ms_to_ticks(m.watchdog_ms, c->cfg->period_us);
+    uint32_t ticks = tau_loop_watchdog_ticks(m.watchdog_ms, c->cfg->period_us);
     const tau_loop_cfg_t *now = (c->shadow != NULL) ? c->shadow : tau_loop_cfg_active(c->loop);
     if (now->watchdog_ticks != ticks || tau_loop_cfg_pending(c->loop)) {
         tau_loop_cfg_t *cfg = shadow(c);
@@ -512,8 +483,8 @@ void tau_can_reset(tau_can_t *c)
     }
     memset(&c->n, 0, sizeof c->n);
     memset(&c->sp, 0, sizeof c->sp);
-    c->hb_ticks = (c->cfg->heartbeat_ms == 0u) ? 0u
-                                               : ms_to_ticks(c->cfg->heartbeat_ms, c->cfg->period_us);
+    /* ms -> ticks rounded up, the watchdog's rule; 0 ms stays 0 = off */
+    c->hb_ticks = tau_loop_watchdog_ticks(c->cfg->heartbeat_ms, c->cfg->period_us);
     c->telem_div = c->cfg->telemetry_div;
     c->have_seq = false;
     c->last_state = 0xffu; /* unknown: the first poll sends a heartbeat */
@@ -544,10 +515,10 @@ uint8_t tau_can_handle(tau_can_t *c, const tau_hal_can_frame_t *f)
     if (rtr) {
         return reject(c, f, TAU_CAN_REJ_FRAME, 0u);
     }
-    if (!is_command(cmd)) {
+    if (cmd_len1[cmd] == 0u) {
         return reject(c, f, TAU_CAN_REJ_ID, (uint8_t)cmd);
     }
-    if (f->dlc != cmd_len[cmd]) {
+    if (f->dlc + 1u != cmd_len1[cmd]) {
         return reject(c, f, TAU_CAN_REJ_DLC, f->dlc);
     }
     switch (cmd) {
@@ -562,7 +533,7 @@ uint8_t tau_can_handle(tau_can_t *c, const tau_hal_can_frame_t *f)
         return on_set_link(c, f);
     case TAU_CAN_DB_SETPOINT_FRAME_ID:
         return on_setpoint(c, f);
-    default: /* TAU_CAN_DB_FEED_FORWARD_FRAME_ID, the last command is_command() admits */
+    default: /* TAU_CAN_DB_FEED_FORWARD_FRAME_ID, the last command cmd_len1 admits */
         return on_feed_forward(c, f);
     }
 }

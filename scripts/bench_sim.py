@@ -245,11 +245,17 @@ def main() -> int:
     ap.add_argument("--no-peer", action="store_true")
     args = ap.parse_args()
     paths = sorted(Path(args.scenarios).glob("*.toml"))
-    print("bench-sim: throughput at 1 kHz (best of %d)" % REPEATS, file=sys.stderr)
+    print(f"bench-sim: throughput at 1 kHz (best of {REPEATS})", file=sys.stderr)
     tp = throughput(paths)
     rt = [v["realtime"] for v in tp.values()]
     rtc = [v["realtime_cpu"] for v in tp.values() if v["realtime_cpu"]]
     res: dict = {
+        "load_average_1min": os.getloadavg()[0],
+        "cpus": os.cpu_count(),
+        "note": "realtime = simulated s per wall s of the native loop (best of 3); realtime_cpu = "
+        "per CPU s of the thread (the build machine is shared: wall varies with its load); a "
+        "'diverged' scenario (its sampled loop is unstable at 1 kHz) stopped at its bound and its "
+        "figure covers the time it ran",
         "scenarios": tp,
         "min_realtime": min(rt) if rt else None,
         "min_realtime_cpu": min(rtc) if rtc else None,

@@ -435,8 +435,11 @@ class CanLink:
             msg = self.bus.recv(timeout=max(timeout, 0.0))
         except (can.CanError, OSError) as exc:
             raise LinkError(f"CAN receive failed: {exc}") from exc
-        if msg is None:
-            return None
+        return None if msg is None else self._account(msg)
+
+    def _account(self, msg: can.Message) -> Heartbeat | Rejection | TelemetrySample | None:
+        """Decode a received frame and keep what it tells: the latest heartbeat, rejections,
+        telemetry parts (a complete burst comes back as a sample)."""
         item = decode(msg)
         if item is None or item.node != self.node:
             return None
@@ -512,15 +515,7 @@ class CanLink:
             if msg is None:
                 break
             n += 1
-            item = decode(msg)
-            if item is None or item.node != self.node:
-                continue
-            if isinstance(item, Heartbeat):
-                self.heartbeat = item
-            elif isinstance(item, Rejection):
-                self.rejections.append(item)
-            else:
-                self.assembler.push(item)
+            self._account(msg)
         return n
 
     def take_rejections(self) -> list[Rejection]:

@@ -270,3 +270,22 @@ def test_bare_dde_scenario_passes_through():
     assert d.taus.tolist() == [1.0]
     with pytest.raises(ScenarioError, match="^plant"):
         linear_plant(sc)
+
+
+def test_pr_sigma_boundaries_of_table_1():
+    # issue 5 / ochoa-ortega-2019 Table 1: at kr = 3.5e7 the sigma = 2, 6, 12 boundaries are
+    # tau = 0.006766, 0.017756, 0.027895. Independent of Proposition 1: bisect tau on the certified
+    # spectral abscissa of the Eq. (44) loop until it equals -sigma.
+    kp, a1, a2 = 4.5e7, 5.7e4, 80.0
+    a0 = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-kp, 0, -a1, -a2]], float)
+    a1m = np.zeros((4, 4))
+    a1m[3, 0] = 3.5e7
+
+    def gap(tau, sig):
+        return rightmost_roots(DDE(a0, [(tau, a1m)]), count=1).abscissa + sig
+
+    got = [
+        brentq(gap, lo, hi, args=(sig,), xtol=1e-10)
+        for sig, lo, hi in ((2, 0.005, 0.008), (6, 0.016, 0.019), (12, 0.0265, 0.0285))
+    ]
+    assert_allclose(got, [0.006766, 0.017756, 0.027895], atol=6e-7)

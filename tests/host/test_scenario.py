@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-
 from tauctl.cli import main
 from tauctl.errors import ScenarioError
 from tauctl.scenario import PLANT_DEFAULTS, load, loads
@@ -54,18 +53,29 @@ def test_minimal_scenario_fills_the_documented_defaults():
     "text, message",
     [
         (_with("tau = 0.01", "tau = -1"), "controller.tau: expected a finite number >= 0, got -1"),
-        (_with("tau = 0.01", "tau = nan"), "controller.tau: expected a finite number >= 0, got nan"),
-        (_with("tau = 0.01", 'tau = "x"'),
-         'controller.tau: expected a finite number >= 0, got "x"'),
+        (
+            _with("tau = 0.01", "tau = nan"),
+            "controller.tau: expected a finite number >= 0, got nan",
+        ),
+        (
+            _with("tau = 0.01", 'tau = "x"'),
+            'controller.tau: expected a finite number >= 0, got "x"',
+        ),
         (_with("tau = 0.01\n", ""), "controller.tau: expected a finite number >= 0 (required)"),
         (_with("rate = 1000.0", "rate = 0.0"), "loop.rate: expected a finite number > 0, got 0.0"),
-        (_with('model = "two_mass"', 'model = "three_mass"'),
-         'plant.model: expected one of "two_mass", "flexible_joint", "motion_stage", '
-         '"two_link_arm", "linear", got "three_mass"'),
-        (_with('model = "two_mass"', 'model = "two_mass"\nm1 = 0.0'),
-         "plant.m1: expected a finite number > 0, got 0.0"),
-        (_with('model = "two_mass"', 'model = "two_mass"\nmass = 1.0'),
-         "plant.mass: expected a known two_mass parameter field (C, k, m1, m2, model)"),
+        (
+            _with('model = "two_mass"', 'model = "three_mass"'),
+            'plant.model: expected one of "two_mass", "flexible_joint", "motion_stage", '
+            '"two_link_arm", "linear", got "three_mass"',
+        ),
+        (
+            _with('model = "two_mass"', 'model = "two_mass"\nm1 = 0.0'),
+            "plant.m1: expected a finite number > 0, got 0.0",
+        ),
+        (
+            _with('model = "two_mass"', 'model = "two_mass"\nmass = 1.0'),
+            "plant.mass: expected a known two_mass parameter field (C, k, m1, m2, model)",
+        ),
         (_with('kind = "pd"', 'kind = "pdd"'), "controller.kind: expected one of"),
         (_with("schema = 1", "schema = 2"), "schema: expected an integer >= 1 and <= 1, got 2"),
         (_with('name = "t"', 'name = "Bad Name"'), "name: expected a name of [a-z0-9_-]"),
@@ -83,9 +93,11 @@ def test_errors_name_the_field_and_what_was_expected(text, message):
 
 
 def test_linear_plant_validation():
-    good = ('schema = 1\nname = "l"\n[plant]\nmodel = "linear"\nM = [[1.0, 0.0], [0.0, 2.0]]\n'
-            "K = [[2.0, -1.0], [-1.0, 1.0]]\nB = [1.0, 0.0]\nmeasured = 1\n"
-            '[controller]\nkind = "pd"\nkp = 1.0\nkd = 0.1\ntau = 0.0\n[loop]\nrate = 100.0\n')
+    good = (
+        'schema = 1\nname = "l"\n[plant]\nmodel = "linear"\nM = [[1.0, 0.0], [0.0, 2.0]]\n'
+        "K = [[2.0, -1.0], [-1.0, 1.0]]\nB = [1.0, 0.0]\nmeasured = 1\n"
+        '[controller]\nkind = "pd"\nkp = 1.0\nkd = 0.1\ntau = 0.0\n[loop]\nrate = 100.0\n'
+    )
     sc = loads(good)
     assert sc.plant["C"] == ((0.0, 0.0), (0.0, 0.0)) and sc.controller["channel"] == 1
     bad = good.replace("M = [[1.0, 0.0], [0.0, 2.0]]", "M = [[1.0, 1.0], [1.0, 1.0]]")
@@ -103,27 +115,36 @@ def test_linear_plant_validation():
 
 
 def test_bare_dde_form():
-    sc = loads('schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0, 1.0], [-1.0, 0.0]]\n'
-               "[[system.delay]]\ntau = 0.5\nA = [[0.0, 0.0], [-0.2, 0.0]]\n")
+    sc = loads(
+        'schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0, 1.0], [-1.0, 0.0]]\n'
+        "[[system.delay]]\ntau = 0.5\nA = [[0.0, 0.0], [-0.2, 0.0]]\n"
+    )
     assert sc.kind == "dde" and sc.plant is None
     d = sc.system.to_dde()
     assert d.n == 2 and d.taus.tolist() == [0.5]
     with pytest.raises(ScenarioError, match=r"^system.delay\[0\].tau: expected a finite number"):
-        loads('schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0]]\n'
-              "[[system.delay]]\ntau = -0.5\nA = [[1.0]]\n")
+        loads(
+            'schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0]]\n'
+            "[[system.delay]]\ntau = -0.5\nA = [[1.0]]\n"
+        )
     with pytest.raises(ScenarioError, match=r"^system.delay\[0\].A: expected a 1x1 matrix"):
-        loads('schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0]]\n'
-              "[[system.delay]]\ntau = 0.5\nA = [[1.0, 2.0], [3.0, 4.0]]\n")
+        loads(
+            'schema = 1\nname = "d"\n[system]\nkind = "dde"\nA0 = [[0.0]]\n'
+            "[[system.delay]]\ntau = 0.5\nA = [[1.0, 2.0], [3.0, 4.0]]\n"
+        )
 
 
 def test_receptance_and_fblin_checks():
     txt = BASE.replace('model = "two_mass"', 'model = "two_link_arm"').replace(
         'kind = "pd"\nkp = 2000.0\nkd = 100.0\ntau = 0.01',
-        'kind = "receptance"\nf = [0.1]\ng = [0.0, 0.1]\ntau_f = 0.04\ntau_g = 0.05')
+        'kind = "receptance"\nf = [0.1]\ng = [0.0, 0.1]\ntau_f = 0.04\ntau_g = 0.05',
+    )
     with pytest.raises(ScenarioError, match=r"^controller.f: expected an array of 2"):
         loads(txt)
-    txt = BASE.replace('kind = "pd"\nkp = 2000.0\nkd = 100.0\ntau = 0.01',
-                       'kind = "fblin_fs"\nbeta = [1.0, 2.0, 3.0, 4.0]')
+    txt = BASE.replace(
+        'kind = "pd"\nkp = 2000.0\nkd = 100.0\ntau = 0.01',
+        'kind = "fblin_fs"\nbeta = [1.0, 2.0, 3.0, 4.0]',
+    )
     with pytest.raises(ScenarioError, match=r"^controller.kind: expected a plant with a feedback"):
         loads(txt)
 
@@ -139,11 +160,22 @@ SHIPPED = sorted(SCEN.glob("*.toml"))
 
 def test_shipped_scenarios_cover_the_four_papers():
     names = {p.stem for p in SHIPPED}
-    for need in ("szaksz2021-pd-stable", "szaksz2021-pd-hopf", "ochoa2019-pr-sigma-star",
-                 "ochoa2019-pr-table1-sigma2", "ochoa2019-pr-table1-sigma6",
-                 "ochoa2019-pr-table1-sigma12", "ochoa2019-fs", "gupta2020-pid-tdf-stable",
-                 "gupta2020-pid-tdf-unstable", "araujo2021-tc1-k", "araujo2021-tc1-k0",
-                 "araujo2021-tc2-k", "araujo2021-tc2-k0", "dde-lambert"):
+    for need in (
+        "szaksz2021-pd-stable",
+        "szaksz2021-pd-hopf",
+        "ochoa2019-pr-sigma-star",
+        "ochoa2019-pr-table1-sigma2",
+        "ochoa2019-pr-table1-sigma6",
+        "ochoa2019-pr-table1-sigma12",
+        "ochoa2019-fs",
+        "gupta2020-pid-tdf-stable",
+        "gupta2020-pid-tdf-unstable",
+        "araujo2021-tc1-k",
+        "araujo2021-tc1-k0",
+        "araujo2021-tc2-k",
+        "araujo2021-tc2-k0",
+        "dde-lambert",
+    ):
         assert need in names
 
 
@@ -156,11 +188,20 @@ def test_shipped_scenario_loads_with_provenance(path):
 
 # (scenario, stable?) as the papers and issue 5 state; continuous model
 EXPECT_STABLE = {
-    "szaksz2021-pd-stable": True, "szaksz2021-pd-hopf": False, "ochoa2019-pr-sigma-star": True,
-    "ochoa2019-pr-table1-sigma2": True, "ochoa2019-pr-table1-sigma6": True,
-    "ochoa2019-pr-table1-sigma12": True, "ochoa2019-fs": True, "gupta2020-pid-tdf-stable": True,
-    "gupta2020-pid-tdf-unstable": False, "araujo2021-tc1-k": True, "araujo2021-tc1-k0": True,
-    "araujo2021-tc2-k": True, "araujo2021-tc2-k0": False, "dde-lambert": True,
+    "szaksz2021-pd-stable": True,
+    "szaksz2021-pd-hopf": False,
+    "ochoa2019-pr-sigma-star": True,
+    "ochoa2019-pr-table1-sigma2": True,
+    "ochoa2019-pr-table1-sigma6": True,
+    "ochoa2019-pr-table1-sigma12": True,
+    "ochoa2019-fs": True,
+    "gupta2020-pid-tdf-stable": True,
+    "gupta2020-pid-tdf-unstable": False,
+    "araujo2021-tc1-k": True,
+    "araujo2021-tc1-k0": True,
+    "araujo2021-tc2-k": True,
+    "araujo2021-tc2-k0": False,
+    "dde-lambert": True,
 }
 
 
@@ -172,16 +213,30 @@ def test_shipped_scenarios_stability_both_models(capsys):
         assert (out["roots"][0]["re"] < 0) == stable, name
         if name == "dde-lambert":
             continue
-        assert main(["spectrum", str(SCEN / f"{name}.toml"), "--json", "--model", "sampled",
-                     "--count", "2"]) == 0
+        assert (
+            main(
+                [
+                    "spectrum",
+                    str(SCEN / f"{name}.toml"),
+                    "--json",
+                    "--model",
+                    "sampled",
+                    "--count",
+                    "2",
+                ]
+            )
+            == 0
+        )
         out = json.loads(capsys.readouterr().out)
         # the firmware loop at the scenario's rate agrees on stability
         assert (out["roots"][0]["re"] < 0) == stable, name
 
 
 def test_cli_json_contract_and_sigma_levels(capsys):
-    assert main(["spectrum", str(SCEN / "ochoa2019-pr-sigma-star.toml"), "--json",
-                 "--count", "5"]) == 0
+    assert (
+        main(["spectrum", str(SCEN / "ochoa2019-pr-sigma-star.toml"), "--json", "--count", "5"])
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     r0 = out["roots"][0]
     assert set(r0) >= {"re", "im", "multiplicity", "residual"}
@@ -192,8 +247,18 @@ def test_cli_json_contract_and_sigma_levels(capsys):
     assert re == sorted(re, reverse=True)
     # Table 1 points: the rightmost real part is the boundary's -sigma (printed tau's rounding)
     for sig, tol in ((2, 1e-3), (6, 3e-3), (12, 0.06)):
-        assert main(["spectrum", str(SCEN / f"ochoa2019-pr-table1-sigma{sig}.toml"), "--json",
-                     "--count", "1"]) == 0
+        assert (
+            main(
+                [
+                    "spectrum",
+                    str(SCEN / f"ochoa2019-pr-table1-sigma{sig}.toml"),
+                    "--json",
+                    "--count",
+                    "1",
+                ]
+            )
+            == 0
+        )
         out = json.loads(capsys.readouterr().out)
         assert_allclose(out["roots"][0]["re"], -sig, atol=tol)
 
@@ -202,21 +267,36 @@ def test_cli_min_re_lambert(capsys):
     assert main(["spectrum", str(SCEN / "dde-lambert.toml"), "--json", "--min-re", "-2.5"]) == 0
     out = json.loads(capsys.readouterr().out)
     got = np.array([r["re"] + 1j * r["im"] for r in out["roots"]])
-    assert_allclose(got, [-0.318131505205 + 1.337235701431j, -0.318131505205 - 1.337235701431j,
-                          -2.062277729598 + 7.588631178473j, -2.062277729598 - 7.588631178473j],
-                    atol=1e-12)  # issue 5, Lambert W
+    assert_allclose(
+        got,
+        [
+            -0.318131505205 + 1.337235701431j,
+            -0.318131505205 - 1.337235701431j,
+            -2.062277729598 + 7.588631178473j,
+            -2.062277729598 - 7.588631178473j,
+        ],
+        atol=1e-12,
+    )  # issue 5, Lambert W
     assert out["certificate"]["count"] == 4
 
 
 def test_cli_bad_input_exits_2_with_error_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(_with("tau = 0.01", "tau = -1"))
-    proc = subprocess.run([sys.executable, "-m", "tauctl", "spectrum", str(bad), "--json"],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tauctl", "spectrum", str(bad), "--json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip() == "error: controller.tau: expected a finite number >= 0, got -1"
     assert proc.stdout == ""
     dde = SCEN / "dde-lambert.toml"
-    proc = subprocess.run([sys.executable, "-m", "tauctl", "spectrum", str(dde), "--model",
-                           "sampled"], capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tauctl", "spectrum", str(dde), "--model", "sampled"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2 and proc.stderr.startswith("error: system:")

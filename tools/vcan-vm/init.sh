@@ -23,16 +23,22 @@ ip link set vcan0 up || die "cannot bring vcan0 up"
 o9p="trans=virtio,version=9p2000.L,msize=262144"
 ocache=",cache=loose"
 mount -t 9p -o "$o9p,ro$ocache" hostroot /host || die "cannot mount the host root"
-mount -t 9p -o "$o9p" out "/host$tauvm_out" || die "cannot mount the results share"
 mount -t proc proc /host/proc
 mount -t sysfs sysfs /host/sys
 mount -t devtmpfs devtmpfs /host/dev
-mount -t tmpfs tmpfs /host/tmp
+# A scratch tmpfs on /tmp would hide a checkout (and the results share) that lives under /tmp,
+# as a CI clone may; then the guest writes its scratch files to /dev/shm only (TMPDIR below).
+under_tmp=no
+case "$tauvm_root/" in /tmp/*) under_tmp=yes ;; esac
+case "$tauvm_out/" in /tmp/*) under_tmp=yes ;; esac
+[ "$under_tmp" = no ] && mount -t tmpfs tmpfs /host/tmp
 mount -t tmpfs tmpfs /host/run 2>/dev/null
 mkdir -p /host/dev/shm && mount -t tmpfs tmpfs /host/dev/shm
+# Mounted last, so that no tmpfs above can cover it.
+mount -t 9p -o "$o9p" out "/host$tauvm_out" || die "cannot mount the results share"
 
 cut -d' ' -f1 /proc/uptime > "/host$tauvm_out/boot_s"
-chroot /host /usr/bin/env -i PATH=/usr/local/bin:/usr/bin:/bin HOME=/tmp LANG=C.UTF-8 \
+chroot /host /usr/bin/env -i PATH=/usr/local/bin:/usr/bin:/bin HOME=/dev/shm TMPDIR=/dev/shm LANG=C.UTF-8 \
     PYTHONDONTWRITEBYTECODE=1 TAUCTL_VCAN=vcan0 /bin/sh "$tauvm_out/cmd.sh" \
     > "/host$tauvm_out/guest.log" 2>&1
 echo $? > "/host$tauvm_out/rc"

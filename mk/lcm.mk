@@ -69,16 +69,24 @@ $(DRIVER_LCM): $(DRIVER_LCM_OBJS) $(BUILD)/native/libtausim.a $(BUILD)/native/li
 	  $(BUILD)/native/libtau.a $(LCM_LIBS) -lm
 -include $(DRIVER_LCM_OBJS:.o=.d)
 
-.PHONY: lcm-gen lcm-test driver-lcm
+.PHONY: lcm-gen lcm-test lcm-check driver-lcm
 ## driver-lcm: build build/native/tauctl-driver-lcm, the simulated motor driver of `tauctl run`
 driver-lcm: $(DRIVER_LCM)
 
 ## lcm-gen: generate the C and Python LCM bindings into build/gen/ from protocol/lcm/*.lcm
 lcm-gen: $(LCM_GEN_C_STAMP) $(LCM_GEN_PY_STAMP) $(BUILD)/native/libtaulcm.a
 
-## lcm-test: LCM types, udpm round trip, monitor, record/replay and the simulated driver (pytest)
-lcm-test: $(SETUP_STAMP) lcm-gen
+## lcm-test: the LCM tests only (types, udpm link, monitor, logs, driver, replay; pytest)
+lcm-test: $(SETUP_STAMP) lcm-gen $(DRIVER_LCM)
 	$(Q)$(PY) -m pytest -q tests/host/test_lcm_types.py tests/host/test_lcm_link.py \
 	  tests/host/test_lcm_driver.py tests/host/test_lcm_replay.py
 
-TEST_STEPS += lcm-test
+# make test runs the pytest files anyway; this step only proves that the bindings and the
+# native driver build and that one short loopback run publishes (a private udpm group, ttl=0).
+## lcm-check: build the LCM bindings and the driver, run scenarios/szaksz2021-pd-stable for 0.2 s
+lcm-check: $(SETUP_STAMP) lcm-gen $(DRIVER_LCM)
+	$(Q)$(PY) -m tauctl run scenarios/szaksz2021-pd-stable.toml --speed 0 --duration 0.2 \
+	  --url "udpm://239.255.$$(( $$$$ % 250 + 1 )).$$(( $$$$ / 250 % 250 + 1 )):$$(( 20000 + $$$$ % 40000 ))?ttl=0" \
+	  --json | $(PY) -c 'import json,sys; d=json.load(sys.stdin); ok=d["status"]=="completed" and d["published"]==d["periods"]//d["decimation"]; print("  lcm-check: %d periods, %d messages published, %.0fx real time" % (d["periods"], d["published"], d["speed"])); sys.exit(0 if ok else 1)'
+
+TEST_STEPS += lcm-check

@@ -46,6 +46,7 @@ __all__ = [
     "build_setup",
     "Driver",
     "tunable_gains",
+    "fw_view",
     "ERR_RANGE",
     "ERR_CONFIG",
     "ERR_STATE",
@@ -103,7 +104,7 @@ def ensure_driver() -> Path:
 
 
 def tunable_gains(ctl) -> dict[str, float]:
-    """The numbers of a scenario's [controller] table, vectors flattened (f -> f0, f1, ...)."""
+    """The numbers of a scenario's [controller] table; vector entries named ``f[0]``, ``f[1]``."""
     out: dict[str, float] = {}
     for k, v in ctl.params.items():
         if k == "channel" or isinstance(v, bool | str):
@@ -112,23 +113,47 @@ def tunable_gains(ctl) -> dict[str, float]:
             out[k] = float(v)
         elif isinstance(v, tuple | list) and all(isinstance(x, int | float) for x in v):
             for i, x in enumerate(v):
-                out[f"{k}{i}"] = float(x)
+                out[f"{k}[{i}]"] = float(x)
     return out
 
 
-def _delayed_signals(kind: str, fw: Mapping, job) -> list[tuple[str, float]]:
+def fw_view(fw: Mapping) -> dict:
+    """The firmware quantities the driver needs, from simulate's ``firmware`` dict (the
+    quantizer's FirmwareConfig.to_dict(), or the older flat form): full scales, fblin scales,
+    gains name -> (m, s, physical value in effect), delays name -> samples. ``pos_fs`` and
+    ``vel_fs`` are per encoder channel (the board map's), as the loop's telemetry is."""
+    if "scales" in fw:
+        sc = fw["scales"]
+        z = sc.get("z_fs", {})
+        gains = {k: (int(g["m"]), int(g["s"]), float(g.get("physical_quantized", math.nan)))
+                 for k, g in fw.get("gains", {}).items()}
+        delays = {k: int(d["samples"]) for k, d in fw.get("delays", {}).items()}
+        board = fw.get("board", {})
+        return {"pos_fs": list(board.get("pos_fs", sc["pos_fs"])),
+                "vel_fs": list(board.get("vel_fs", sc["vel_fs"])),
+                "u_fs": float(sc["u_fs"]),
+                "z_fs": [z.get(k, 1.0) for k in ("P", "W", "Z3", "Z4")],
+                "gains": gains, "delays": delays}
+    z = fw.get("fblin_scales", {})
+    return {"pos_fs": list(fw.get("pos_fs", [1.0, 1.0])),
+            "vel_fs": list(fw.get("vel_fs", [1.0, 1.0])), "u_fs": float(fw.get("u_fs", 1.0)),
+            "z_fs": [z.get(k, 1.0) for k in ("P", "W", "Z3", "Z4")],
+            "gains": {k: (int(m), int(s_), math.nan) for k, (m, s_) in fw.get("gains", {}).items()},
+            "delays": {k: int(v) for k, v in fw.get("delay_samples", {}).items()
+                       if k != "computation"}}
+
+
+def _delayed_signals(kind: str, fv: Mapping, job) -> list[tuple[str, float]]:
     """(name, physical full scale) of each telemetry.delayed[] entry (tau_loop_telemetry_t)."""
-    pos, vel, u = fw.get("pos_fs", [1.0, 1.0]), fw.get("vel_fs", [1.0, 1.0]), fw.get("u_fs", 1.0)
+    pos, vel, u = fv["pos_fs"], fv["vel_fs"], fv["u_fs"]
+    pos = list(pos) + [pos[-1]] * (2 - len(pos))
+    vel = list(vel) + [vel[-1]] * (2 - len(vel))
     if kind == "pd":
         return [("F(t-tau)", u)]
     if kind == "pid_tdf":
         return [("alpha(t-T)", pos[job.loop.channel])]
     if kind in ("pr", "fblin_pr"):
-        if kind == "pr":
-            scales = [pos[0], vel[0], pos[1], vel[1]]
-        else:
-            s = fw.get("fblin_scales", {})
-            scales = [s.get("P", 1.0), s.get("W", 1.0), s.get("Z3", 1.0), s.get("Z4", 1.0)]
+        scales = [pos[0], vel[0], pos[1], vel[1]] if kind == "pr" else fv["z_fs"]
         pr = job.loop.ctrl.pr
         return [(f"x{pr.d[j].src + 1}(t-tau)", scales[pr.d[j].src]) for j in range(pr.n_delayed)]
     if kind == "receptance":
@@ -151,26 +176,34 @@ class DriverSetup:
     plant_names: list[str]
 
     def params_msg(self, decimation: int, speed: float, version: int = 0):
+        fv = fw_view(self.fw)
+        rate = float(self.scn.loop.rate)
         p = T.params_t()
         p.utime, p.applied_tick, p.version = 0, 0, version
         p.scenario, p.controller = self.scn.name, self.scn.controller.kind
-        p.rate_hz, p.decimation, p.speed = float(self.scn.loop.rate), int(decimation), speed
-        p.gain_names, p.gain_values = list(self.gains), list(self.gains.values())
+        p.rate_hz, p.decimation, p.speed = rate, int(decimation), speed
+        # the values in effect: quantized gains, delays rounded to periods, else as stated
+        eff = dict(self.gains)
+        for k, (_m, _s, phys) in fv["gains"].items():
+            if k in eff and math.isfinite(phys):
+                eff[k] = phys
+        for k, n in fv["delays"].items():
+            if k in eff:
+                eff[k] = n / rate
+        p.gain_names, p.gain_values = list(eff), list(eff.values())
         p.n_gains = len(p.gain_names)
-        fwg = self.fw.get("gains", {})
-        p.fw_names = list(fwg)
-        p.fw_mantissa = [int(m) for m, _ in fwg.values()]
-        p.fw_shift = [int(s) for _, s in fwg.values()]
+        p.fw_names = list(fv["gains"])
+        p.fw_mantissa = [m for m, _, _ in fv["gains"].values()]
+        p.fw_shift = [s_ for _, s_, _ in fv["gains"].values()]
         p.n_fw = len(p.fw_names)
-        ds = {k: v for k, v in self.fw.get("delay_samples", {}).items() if k != "computation"}
-        p.delay_names = list(ds)
-        p.delay_samples = [int(v) for v in ds.values()]
-        p.delay_seconds = [v / self.scn.loop.rate for v in ds.values()]
+        p.delay_names = list(fv["delays"])
+        p.delay_samples = list(fv["delays"].values())
+        p.delay_seconds = [n / rate for n in fv["delays"].values()]
         p.n_delays = len(p.delay_names)
-        ch = self.job.loop.channel
-        p.pos_fs = float(self.fw.get("pos_fs", [1.0, 1.0])[ch])
-        p.vel_fs = float(self.fw.get("vel_fs", [1.0, 1.0])[ch])
-        p.u_fs = float(self.fw.get("u_fs", 1.0))
+        ch = self.job.loop.channel  # pos_fs / vel_fs of the channel the controller uses
+        p.pos_fs = float(fv["pos_fs"][min(ch, len(fv["pos_fs"]) - 1)])
+        p.vel_fs = float(fv["vel_fs"][min(ch, len(fv["vel_fs"]) - 1)])
+        p.u_fs = fv["u_fs"]
         p.measured_names, p.n_measured = self.measured_names, len(self.measured_names)
         p.delayed_names = [n for n, _ in self.delayed]
         p.n_delayed = len(p.delayed_names)
@@ -217,7 +250,7 @@ def build_setup(path: str | Path, doc: dict | None = None) -> DriverSetup:
             meas += [f"meas_{coords[j]}", f"meas_{coords[j]}_dot"]
     return DriverSetup(
         path=path, doc=doc, scn=scn, job=job, fw=dict(fw), gains=tunable_gains(scn.controller),
-        delayed=_delayed_signals(scn.controller.kind, fw, job), measured_names=meas,
+        delayed=_delayed_signals(scn.controller.kind, fw_view(fw), job), measured_names=meas,
         plant_names=list(sim.state_names(pl.model, pl.n_coords)),
     )
 
@@ -233,14 +266,13 @@ def _edited_doc(setup: DriverSetup, names, values) -> dict:
             raise ScenarioError(f"controller.{name}", f"one of the tunable gains ({known})", name)
         if not math.isfinite(value):
             raise ScenarioError(f"controller.{name}", "a finite number", value)
-        if name in raw:
-            ctl[name] = float(value)
-        else:  # f0, g1, beta2 ...
-            base = name.rstrip("0123456789")
-            idx = int(name[len(base):])
+        if "[" in name:  # f[0], beta[2] ...
+            base, idx = name[:-1].split("[")
             vec = list(ctl.get(base, raw[base]))
-            vec[idx] = float(value)
+            vec[int(idx)] = float(value)
             ctl[base] = vec
+        else:
+            ctl[name] = float(value)
     return doc
 
 
@@ -295,11 +327,11 @@ class Driver:
         job.write_bytes(b"TAUJOB1\0" + C.sizeof(s.job).to_bytes(4, "little") + bytes(s.job))
         par = tmp / "params.bin"
         par.write_bytes(s.params_msg(self.decimation, self.speed).encode())
-        fw = s.fw
+        fv = fw_view(s.fw)
         args = [str(ensure_driver()), "--job", str(job), "--params", str(par),
                 "--speed", repr(float(self.speed)), "--decimation", str(int(self.decimation)),
-                "--pos-fs", ",".join(repr(float(v)) for v in fw.get("pos_fs", [1.0, 1.0])),
-                "--vel-fs", ",".join(repr(float(v)) for v in fw.get("vel_fs", [1.0, 1.0])),
+                "--pos-fs", ",".join(repr(float(v)) for v in fv["pos_fs"][:2]),
+                "--vel-fs", ",".join(repr(float(v)) for v in fv["vel_fs"][:2]),
                 "--delay-headroom", str(int(self.delay_headroom))]
         if s.delayed:
             args += ["--delayed-fs", ",".join(repr(float(v)) for _, v in s.delayed)]
@@ -364,7 +396,8 @@ class Driver:
         if bytes(new.job.map) != bytes(self.setup.job.map):
             self._reject(link, req, ERR_CONFIG,
                          "the change moves the firmware full scales (u_fs "
-                         f"{self.setup.fw['u_fs']:g} -> {new.fw['u_fs']:g}); a live change must "
+                         f"{fw_view(self.setup.fw)['u_fs']:g} -> {fw_view(new.fw)['u_fs']:g}); "
+                         "a live change must "
                          "keep them: give the "
                          "scenario an actuator.limit (or the controller's Q / u_max)")
             return

@@ -228,10 +228,14 @@ def read_log(path: str | Path, channel: str = T.CHANNEL_TELEMETRY) -> LogData:
 @dataclass(frozen=True)
 class ReplayResult:
     field: str
-    samples: int
+    samples: int                    # samples in the identified window (after the stride)
     dt: float                       # sample spacing of the identified data [s]
+    stride: int
+    order: int                      # modes fitted (chosen from the singular values if auto)
+    sv_gap: float                   # singular value ratio s[order-1] / s[order] of the pencil
     gaps_filled: int                # samples interpolated across drops
-    t_step: float                   # start of the identified window [s]
+    t_step: float                   # the setpoint step (or t_start) [s]
+    t_fit: float                    # start of the identified window [s]
     step: float                     # setpoint change at t_step (0 for a free response)
     roots: list                     # identify.IdentifiedRoot, rightmost first
     settling_time: float            # 2 % settling time after t_step [s] (inf: not settled)
@@ -241,8 +245,9 @@ class ReplayResult:
 
     def as_dict(self) -> dict:
         return {
-            "field": self.field, "samples": self.samples, "dt": self.dt,
-            "gaps_filled": self.gaps_filled, "t_step": self.t_step, "step": self.step,
+            "field": self.field, "samples": self.samples, "dt": self.dt, "stride": self.stride,
+            "order": self.order, "sv_gap": _num(self.sv_gap), "gaps_filled": self.gaps_filled,
+            "t_step": self.t_step, "t_fit": self.t_fit, "step": self.step,
             "roots": [{"re": r.s.real, "im": r.s.imag, "amplitude": r.amplitude}
                       for r in self.roots],
             "settling_time": _num(self.settling_time), "rise_time": _num(self.rise_time),
@@ -254,7 +259,7 @@ def _num(x: float):
     return x if math.isfinite(x) else (None if math.isnan(x) else str(x))
 
 
-def _last_step(t: np.ndarray, r: np.ndarray) -> tuple[int, float]:
+def _last_step(r: np.ndarray) -> tuple[int, float]:
     d = np.diff(r)
     idx = np.nonzero(np.abs(d) > 1e-12 * max(1.0, float(np.max(np.abs(r)))))[0]
     if idx.size == 0:
@@ -263,21 +268,39 @@ def _last_step(t: np.ndarray, r: np.ndarray) -> tuple[int, float]:
     return k, float(r[k] - r[k - 1])
 
 
+MAX_FIT_SAMPLES = 1500  # the pencil's SVD grows as N^3: decimate longer windows (auto stride)
+MAX_AUTO_ORDER = 12
+
+
+def _auto_order(dy: np.ndarray, dt: float, max_order: int) -> tuple[int, float]:
+    """The order at the largest drop of the pencil's singular values (noise floor after it)."""
+    _, _, sv = identify.matrix_pencil(dy, dt, 1)
+    sv = sv[: max_order + 1]
+    sv = np.maximum(sv, sv[0] * 1e-300)
+    ratios = sv[:-1] / sv[1:]
+    k = int(np.argmax(ratios))
+    return k + 1, float(ratios[k])
+
+
 def identify_log(
     data: LogData,
     field_spec: str = "measured[0]",
-    order: int = 2,
+    order: int | None = None,
     band: float = 0.02,
     t_start: float | None = None,
-    stride: int = 1,
-    min_amplitude: float = 0.0,
+    skip: float | None = None,
+    stride: int | None = None,
 ) -> ReplayResult:
     """Dominant roots and settling time of a recorded response.
 
-    The window starts at the last setpoint step (or ``t_start``). The constant the response
-    settles to is removed by differencing (the first difference of a sum of exponentials has the
-    same exponents), so ``order`` counts only the modes: 2 for one oscillatory pair. Samples lost
-    on the link are filled by linear interpolation on the tick grid and counted.
+    The response starts at the last setpoint step (or ``t_start``). The roots are fitted from
+    ``skip`` seconds later (default three times the longest controller delay in the log's
+    params_t): during the first delay intervals a delayed loop's response is not yet a sum of its
+    characteristic modes. The constant the response settles to is removed by differencing (the
+    first difference of a sum of exponentials keeps the exponents), so ``order`` counts the modes
+    only (2 per oscillatory pair, 1 per real root); ``None`` picks it at the largest drop of the
+    pencil's singular values. Samples lost on the link are filled by linear interpolation on
+    the tick grid and counted. The settling time (``band``, 2 %) is measured from the step.
     """
     if data.messages < 8:
         raise ModelError(f"replay: {data.path} holds {data.messages} telemetry samples, need >= 8")
@@ -298,17 +321,31 @@ def identify_log(
     if not np.all(np.isfinite(y)):
         raise ModelError(f"replay: {field_spec} has non-finite samples (diverged run?)")
     if t_start is None:
-        k, step = _last_step(t, r)
+        k, step = _last_step(r)
         t0 = float(t[k])
     else:
         t0, step = float(t_start), 0.0
         k = int(np.searchsorted(t, t0 - 1e-12))
+    if skip is None:
+        p = data.params
+        delays = list(p.delay_seconds) if p is not None and p.n_delays else []
+        skip = 3.0 * max(delays) if delays else 0.0
+    kf = int(np.searchsorted(t, t0 + skip - 1e-12))
+    tf, yf_ = t[kf:], y[kf:]
+    if stride is None:
+        stride = max(1, math.ceil(tf.size / MAX_FIT_SAMPLES))
+    tf, yf_ = tf[::stride], yf_[::stride]
+    max_order = MAX_AUTO_ORDER if order is None else order
+    if tf.size < 3 * max_order + 4:
+        raise ModelError(f"replay: only {tf.size} samples to fit after t = {t0 + skip:g} s "
+                         f"(stride {stride})")
+    dy = np.diff(yf_)
+    dt = float(tf[1] - tf[0])
+    gap = math.nan
+    if order is None:
+        order, gap = _auto_order(dy, dt, max_order)
+    roots = identify.dominant_roots(tf[:-1], dy, order)
     tw, yw = t[k:], y[k:]
-    if tw.size < 3 * order + 4:
-        raise ModelError(f"replay: only {tw.size} samples after t = {t0:g} s")
-    dy = np.diff(yw)
-    roots = identify.dominant_roots(tw[:-1], dy, order, stride=stride,
-                                    min_amplitude=min_amplitude)
     final = float(yw[-1])
     initial = float(y[k - 1]) if k > 0 else float(yw[0])
     try:
@@ -324,6 +361,7 @@ def identify_log(
         over = float(np.max((yw - final) / span)) if span != 0 else math.nan
     else:
         tr, over = math.nan, math.nan
-    return ReplayResult(field=field_spec, samples=int(tw.size), dt=float(tw[1] - tw[0]),
-                        gaps_filled=gaps, t_step=t0, step=step, roots=list(roots),
-                        settling_time=ts, rise_time=tr, final=final, overshoot=over)
+    return ReplayResult(field=field_spec, samples=int(tf.size), dt=dt, stride=stride,
+                        order=order, sv_gap=gap, gaps_filled=gaps, t_step=t0,
+                        t_fit=float(tf[0]), step=step, roots=list(roots), settling_time=ts,
+                        rise_time=tr, final=final, overshoot=over)

@@ -53,7 +53,8 @@ def params(version: int = 0) -> object:
     p.scenario, p.controller, p.rate_hz, p.decimation, p.speed = "unit", "pd", 1000.0, 1, 1.0
     p.version, p.applied_tick = version, 0
     p.n_gains, p.gain_names, p.gain_values = 2, ["kp", "kd"], [12.5, 0.25]
-    p.gain_mantissa, p.gain_shift = [25, 1], [1, 2]
+    p.n_fw, p.fw_names, p.fw_mantissa, p.fw_shift = 2, ["pd.kp", "pd.kd"], [25, 1], [1, 2]
+    p.pos_fs, p.vel_fs, p.u_fs = 0.125, 312.5, 2000.0
     p.n_delays, p.delay_names, p.delay_samples, p.delay_seconds = 1, ["tau"], [7], [0.007]
     p.n_measured, p.measured_names = 2, ["x1", "v1"]
     p.n_delayed, p.delayed_names = 1, ["x1(t-tau)"]
@@ -230,9 +231,10 @@ def test_headless_monitor_prints_rate_drops_values_and_status(url):
 
     def publish():
         with Link(url) as tx:
-            tx.publish(T.CHANNEL_PARAMS, params())
             i = 0
             while not stop.is_set() and i < 2000:
+                if i % 50 == 0:  # as the driver re-publishes its params
+                    tx.publish(T.CHANNEL_PARAMS, params())
                 if i != 100:
                     tx.publish(T.CHANNEL_TELEMETRY, telemetry(i))
                 i += 1

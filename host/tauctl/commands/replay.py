@@ -22,12 +22,16 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--channel", default=T.CHANNEL_TELEMETRY)
     p.add_argument("--field", default="measured[0]",
                    help="the response to identify (default %(default)s)")
-    p.add_argument("--order", type=int, default=2,
-                   help="modes to fit: 2 per oscillatory pair, 1 per real root (default 2)")
+    p.add_argument("--order", type=int, default=None,
+                   help="modes to fit: 2 per oscillatory pair, 1 per real root (default: at the "
+                   "largest drop of the pencil's singular values)")
     p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
     p.add_argument("--t-start", type=float, default=None, metavar="S",
                    help="start of the identified window (default: the last setpoint step)")
-    p.add_argument("--stride", type=int, default=1, help="decimate before identifying")
+    p.add_argument("--skip", type=float, default=None, metavar="S",
+                   help="fit from S seconds after the step (default 3x the longest delay)")
+    p.add_argument("--stride", type=int, default=None,
+                   help="decimate before fitting (default: to at most 1500 samples)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -35,7 +39,7 @@ def add_subparser(subparsers) -> None:
 def _run(args: argparse.Namespace) -> int:
     data = read_log(args.log, args.channel)
     res = identify_log(data, args.field, order=args.order, band=args.band,
-                       t_start=args.t_start, stride=args.stride)
+                       t_start=args.t_start, skip=args.skip, stride=args.stride)
     p = data.params
     out = {
         "log": data.path, "events": data.events, "telemetry": data.messages,
@@ -54,8 +58,10 @@ def _run(args: argparse.Namespace) -> int:
     if p is not None:
         print(f"scenario {p.scenario}, controller {p.controller}, {p.rate_hz:g} Hz, "
               f"params v{p.version}")
-    print(f"window: {res.field} from t = {res.t_step:.6g} s (step {res.step:.6g}), "
-          f"{res.samples} samples at dt = {res.dt:.6g} s, {res.gaps_filled} filled")
+    print(f"response: {res.field} after the step at t = {res.t_step:.6g} s (step {res.step:.6g}); "
+          f"fit from t = {res.t_fit:.6g} s, {res.samples} samples at dt = {res.dt:.6g} s "
+          f"(stride {res.stride}), {res.gaps_filled} filled, order {res.order}"
+          + (f" (singular value drop {res.sv_gap:.3g}x)" if res.sv_gap == res.sv_gap else ""))
     print("dominant roots [1/s]:")
     for r in res.roots:
         print(f"  {r.s.real:+.6g} {r.s.imag:+.6g}j   (amplitude {r.amplitude:.3g})")

@@ -580,6 +580,8 @@ def _winding(ev: _Evaluator, corners: list[complex], h0: float, budget: int = 40
         if length == 0:
             continue
         k = max(16, int(np.ceil(length / h0)))
+        if k > budget:
+            raise _OnContour()
         t = np.linspace(0.0, 1.0, k + 1)
         ph = ev.phase(a + (b - a) * t)
         verified = np.zeros(k, dtype=bool)
@@ -786,6 +788,9 @@ def _structured_distance(ev: _Evaluator, c: complex, r: float, m: int, npts: int
     return float(np.max(np.abs(total)))
 
 
+_MAX_CLUSTER = 6  # larger groups are never tested as one multiple root
+
+
 def _analyse(
     ev: _Evaluator,
     points: np.ndarray,
@@ -797,16 +802,25 @@ def _analyse(
     if points.size == 0:
         return []
     # One point per root first (several seeds often converge to one simple root).
-    scale = np.maximum(1.0, np.abs(points))
-    groups = _linkage(points, cand_rtol * scale)
+    uniq: list[complex] = []
+    for p in points[np.argsort(-points.real)]:
+        if all(abs(p - q) > 1e-9 * max(1.0, abs(p)) for q in uniq):
+            uniq.append(complex(p))
+    pts = np.array(uniq)
+    scale = np.maximum(1.0, np.abs(pts))
+    groups = []
+    for g in _linkage(pts, cand_rtol * scale):
+        # a long chain of close roots (dense root chains of multi-delay systems) is not a
+        # cluster: analyse its members one by one
+        groups.extend([[i] for i in g] if len(g) > _MAX_CLUSTER else [g])
     roots: list[Root] = []
     for g in groups:
-        gp = points[g]
+        gp = pts[g]
         c = complex(np.mean(gp))
         if c.real < xmin:
             continue
         spread_n = float(np.max(np.abs(gp - c)))
-        others = np.delete(points, g)
+        others = np.delete(pts, g)
         d_other = float(np.min(np.abs(others - c))) if others.size else np.inf
         if np.isfinite(d_other):
             r = 0.4 * d_other
@@ -814,11 +828,42 @@ def _analyse(
             r = 0.5 * max(1.0, abs(c), 4.0 * spread_n)
         if r <= 1.5 * spread_n:
             r = 0.5 * (spread_n + d_other)
-        roots.extend(_resolve(ev, c, r, multiple_tol, depth=0))
+        roots.extend(_resolve(ev, c, r, gp, multiple_tol, depth=0))
     return roots
 
 
-def _resolve(ev: _Evaluator, c: complex, r: float, multiple_tol: float, depth: int) -> list[Root]:
+def _dedupe(roots: list[Root]) -> list[Root]:
+    """One entry per root: circles resolved from different seeds may land on the same root."""
+    kept: list[Root] = []
+    for r in sorted(roots, key=lambda x: -x.multiplicity):
+        tol = 1e-8 * max(1.0, abs(r.value)) + 10.0 * r.spread
+        if all(abs(r.value - k.value) > tol + 10.0 * k.spread for k in kept):
+            kept.append(r)
+    return kept
+
+
+def _by_hints(
+    ev: _Evaluator, c: complex, r: float, hints: np.ndarray, multiple_tol: float, depth: int
+) -> list[Root]:
+    """Resolve a disk point by point, each on its own circle (when moments cannot)."""
+    uniq: list[complex] = []
+    for h in hints:
+        if all(abs(h - q) > 1e-9 * max(1.0, abs(h)) for q in uniq):
+            uniq.append(complex(h))
+    hints = np.array(uniq)
+    if hints.size <= 1 or depth > 8:
+        return []  # unresolved: the certificate will not close and N grows
+    out: list[Root] = []
+    for i, h in enumerate(hints):
+        rest = np.delete(hints, i)
+        rr = min(0.4 * float(np.min(np.abs(rest - h))), max(r - abs(h - c), 1e-300))
+        out.extend(_resolve(ev, complex(h), rr, np.array([h]), multiple_tol, depth + 1))
+    return out
+
+
+def _resolve(
+    ev: _Evaluator, c: complex, r: float, hints: np.ndarray, multiple_tol: float, depth: int
+) -> list[Root]:
     p, ok = _disk_moments(ev, c, r, 1)
     if not ok:
         r *= 0.8
@@ -831,6 +876,8 @@ def _resolve(ev: _Evaluator, c: complex, r: float, multiple_tol: float, depth: i
     if m == 1:
         s = _polish(ev, c + r * p[1])
         return [_make_root(ev, s, 1, ok, r, 0.0, 0.0)]
+    if m > _MAX_CLUSTER or depth > 6:
+        return _by_hints(ev, c, r, hints, multiple_tol, depth)
     p, ok2, npts = _disk_moments(ev, c, r, 2 * m - 1, with_points=True)
     ok = ok and ok2
     # Refine on twice the converged grid, and again on the grid rotated by half a step: the
@@ -852,12 +899,12 @@ def _resolve(ev: _Evaluator, c: complex, r: float, multiple_tol: float, depth: i
         # Indistinguishable from an exact m-fold root at working precision.
         return [_make_root(ev, mean, m, ok, r, spread, 0.0)]
     eta = _structured_distance(ev, c, r, m, max(npts, 128))
-    if eta <= multiple_tol or depth > 6:
+    if eta <= multiple_tol:
         return [_make_root(ev, mean, m, ok, r, spread, eta)]
     with np.errstate(all="ignore"):
         pts = c + r * _hankel_roots(p, m)
-    if not np.all(np.isfinite(pts)):
-        return [_make_root(ev, mean, m, ok, r, spread, eta)]
+    if not np.all(np.isfinite(pts)) or np.any(np.abs(pts - c) >= r):
+        return _by_hints(ev, c, r, hints, multiple_tol, depth)
     # Not one multiple root: cut the longest edge of the minimum spanning tree and recurse.
     left, right = _split(pts)
     out: list[Root] = []
@@ -872,7 +919,7 @@ def _resolve(ev: _Evaluator, c: complex, r: float, multiple_tol: float, depth: i
             else 0.4 * float(np.min(np.abs(pts[rest] - cc)))
         )
         rr = max(rr, 1.5 * sp)
-        out.extend(_resolve(ev, cc, rr, multiple_tol, depth + 1))
+        out.extend(_resolve(ev, cc, rr, sub, multiple_tol, depth + 1))
     return out
 
 
@@ -1085,12 +1132,18 @@ def _rightmost_roots(
         good = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
         pts = pts[good]
         roots = _analyse(ev, pts, min_re - margin, cand_rtol, multiple_tol)
-        roots = _symmetrise(roots)
+        roots = _symmetrise(_dedupe(roots))
         x_left = _left_edge(min_re, roots, ybound)
         nev0 = ev.count
         note = ""
         for attempt in range(3):
             yb = root_bound(bal, x_left)
+            if not np.isfinite(yb) or yb * tau_max > max_bound_tau:
+                cnt, note = -1, f"search line {x_left:.6g}: region too large to certify"
+                sel = [r for r in roots if r.re >= x_left]
+                found = int(sum(r.multiplicity for r in sel))
+                region = (x_left, float("inf"), float("-inf"), float("inf"))
+                break
             yb_edge = 1.02 * yb + 1e-6 * max(1.0, yb)
             region = (x_left, max(yb_edge, x_left + 1.0), -yb_edge, yb_edge)
             sel = [r for r in roots if r.re >= x_left and abs(r.im) <= yb_edge]
@@ -1167,7 +1220,8 @@ def _exclusion(r: Root, ybound: float) -> float:
     """
     w = 1e-6 * max(1.0, ybound)
     if r.multiplicity > 1:
-        w = max(w, 20.0 * r.spread, 1e-3 * max(1.0, abs(r.value)))
+        scale = max(1.0, abs(r.value))
+        w = max(w, min(20.0 * r.spread, 0.01 * scale), 1e-3 * scale)
     return w
 
 

@@ -185,3 +185,21 @@ def test_bad_arguments():
         rightmost_roots(_scalar(), min_re=-1e4)
     with pytest.raises(ModelError, match="^count"):
         rightmost_roots(_scalar(), count=0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_two_delay_systems_are_certified(seed):
+    # dense root chains (two delays, 0.7 and 1.9) right of Re s = -2: every root accurate, the
+    # count confirmed by an independent rectangle count with a different left edge
+    rng = np.random.default_rng(seed)
+    n = 1 + seed % 3
+    a0, a1, a2 = rng.normal(size=(3, n, n))
+    d = DDE(a0, [(0.7, a1), (1.9, 0.5 * a2)])
+    sp = rightmost_roots(d, min_re=-2.0)
+    assert sp.certificate.ok
+    assert max(r.backward_error for r in sp.roots) < 1e-12
+    x0 = -1.5
+    inside = [r for r in sp.roots if r.re > x0]
+    if all(abs(r.re - x0) > 1e-3 for r in sp.roots):
+        y = sp.certificate.region[3]
+        assert count_roots_in_rectangle(d, x0, y, -y, y) == sum(r.multiplicity for r in inside)

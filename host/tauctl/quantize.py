@@ -1,0 +1,1145 @@
+"""Quantizer: a scenario's physical gains, delays and loop rate -> the firmware fixed-point config.
+
+Signals are Q31 fractions of a full scale per signal (positions, velocities, the actuator
+command; docs/fixed-point.md). A gain in firmware units is g_fw = g_phys * (input full scale) /
+(output full scale) (per sample for the PID's kd and ki), represented as a scaled gain
+{m (int32), s}: value m 2^-s (firmware/include/tau/tau_fixed.h).
+
+Bit-exact mirrors of the firmware's conversions (checked against the C code in
+tests/host/test_quantize.py):
+
+- :func:`gain_from_double` = ``tau_gain_from_double`` (largest s <= 62 with |v| 2^s < 2^31,
+  round half away from zero, refusal of too large / underflowing values);
+- :func:`align` = ``tau_ctl_align`` (one common shift S per controller: the smallest shift of the
+  nonzero gains, capped, lowered while the mantissa sum is too large; smaller gains rounded half
+  up onto the grid, each keeping >= 24 significant bits);
+- :func:`pid_tdf_align` = the gain part of ``tau_pid_tdf`` ``derive()``;
+- :func:`fblin_group` = ``quantise_group`` of tau_fblin.c (the full-state law's block scaling).
+
+The quantizer emits every gain of a controller already on its common grid, so the firmware's
+init uses it unchanged and the stated error is exact: rel_err = (m 2^-s - g_fw) / g_fw.
+
+Full scales (:class:`Scales`). Positions: the next power of two >= the stated range; velocities
+likewise; the actuator full scale from the actuator limit (or given). Then, for controllers whose
+gains share one grid (pd, pr, fblin_pr, receptance), an input whose gains are more than 2^6 below
+the largest gain of the grid gets its full scale raised by powers of two until they are within
+2^6 (>= 25 significant bits each). The largest firmware gain must stay below 2^26 (shift >= 5,
+TAU_GAIN_ACC_SHIFT_MIN), otherwise :class:`~tauctl.errors.QuantizationError` names the gain.
+
+Delays: N = round(tau * rate) samples by default (``rounding="ceil"`` gives DESIGN.md's
+ceil(tau f_s)); the error N/rate - tau is stated, and N must fit a delay line (<= 65535).
+
+Spectrum shift: the rightmost roots of the continuous closed loop (:func:`tauctl.models.
+closed_loop`, spectrum engine) with the design values and with the quantized ones (gains and
+delays N/rate), matched root by root; the first-order shift of the rightmost root per gain and
+per delay (left/right null vectors of the characteristic matrix); and the sampled-data spectrum
+the firmware really runs (:func:`tauctl.sampled.sampled_spectrum` with the quantized values).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+
+import numpy as np
+
+from .errors import ModelError, QuantizationError, ScenarioError
+
+__all__ = [
+    "GAIN_SHIFT_MIN",
+    "GAIN_SHIFT_MAX",
+    "GAIN_ACC_SHIFT_MIN",
+    "MANT_MIN",
+    "gain_from_double",
+    "gain_to_double",
+    "shr_round",
+    "align",
+    "pid_tdf_align",
+    "fblin_group",
+    "q31_from_double",
+    "Scales",
+    "QuantizedGain",
+    "QuantizedDelay",
+    "FirmwareConfig",
+    "quantize",
+    "c_header",
+]
+
+# firmware/include/tau/tau_fixed.h, tau_delay.h, firmware/src/tau_ctl.h and the controllers
+GAIN_SHIFT_MIN = 0
+GAIN_SHIFT_MAX = 62
+GAIN_ACC_SHIFT_MIN = 5
+MANT_MIN = 1 << 23  # TAU_CTL_MANT_MIN: >= 24 significant bits after alignment
+DELAY_MAX_CAPACITY = 1 << 16
+_SHIFT_MAX = {"pd": 59, "pr": 59, "fblin_pr": 59, "receptance": 59}
+_MANT_SUM_MAX = {"pd": 3 << 29, "pr": 3 << 29, "fblin_pr": 3 << 29, "receptance": 3 << 29}
+PID_TDF_SHIFT_MAX = 28
+PID_TDF_MANT_SUM_MAX = 1 << 31
+PID_TDF_DSHIFT_MAX = 30
+FBLIN_SHIFT_MAX = 32
+FBLIN_MANT_SUM_MAX = 1 << 31
+_SPREAD = 6  # keep every gain of a grid within 2^6 of the largest (>= 25 bits)
+_LIMIT = 2.0**26  # largest firmware gain at shift >= 5 (exclusive)
+
+# ---------------------------------------------------------------- bit-exact mirrors
+
+
+def _round_away(x: float) -> int:
+    """round_away() of tau_fixed.c: ties away from zero (exact for |x| < 2^52)."""
+    return math.floor(x + 0.5) if x >= 0.0 else -math.floor(-x + 0.5)
+
+
+def gain_from_double(
+    v: float, s_min: int = GAIN_ACC_SHIFT_MIN, name: str = "gain"
+) -> tuple[int, int]:
+    """``tau_gain_from_double(v, s_min)``: (m, s) with value m 2^-s.
+
+    Raises
+    ------
+    QuantizationError
+        for NaN/inf, |v| >= 2^(31 - s_min) (too large) or a nonzero |v| that rounds to 0 at s = 62.
+    """
+    if not GAIN_SHIFT_MIN <= s_min <= GAIN_SHIFT_MAX:
+        raise QuantizationError(f"{name}: shift floor {s_min} outside [0, 62]")
+    v = float(v)
+    if not math.isfinite(v):
+        raise QuantizationError(f"{name} = {v!r}: not a finite number")
+    if v == 0.0:
+        return 0, s_min
+    a = abs(v)
+    s = GAIN_SHIFT_MAX
+    scaled = a * 2.0**s  # exact: multiplying by a power of two
+    while s > s_min and scaled >= 2147483647.5:
+        s -= 1
+        scaled *= 0.5
+    if scaled >= 2147483647.5:
+        raise QuantizationError(
+            f"{name} = {v:.6g}: exceeds the largest representable value "
+            f"{2.0 ** (31 - s_min):.3g} at shift >= {s_min}"
+        )
+    m = _round_away(scaled)
+    if m == 0:
+        raise QuantizationError(
+            f"{name} = {v:.6g}: below the smallest representable value 2^-63 (underflow)"
+        )
+    return (-m if v < 0 else m), s
+
+
+def gain_to_double(m: int, s: int) -> float:
+    """m 2^-s (exact in double for |m| < 2^53)."""
+    return math.ldexp(float(m), -int(s))
+
+
+def shr_round(m: int, k: int) -> int:
+    """``tau_i64_shr_round``: round(m 2^-k), ties toward +infinity (k = 0: m; k >= 64: 0)."""
+    if k <= 0:
+        return m
+    if k >= 64:
+        return 0
+    return (m + (1 << (k - 1))) >> k
+
+
+def align(gains: Sequence[tuple[int, int]], s_max: int, sum_max: int) -> tuple[int, list[int]]:
+    """``tau_ctl_align``: (S, aligned mantissas). Raises QuantizationError (with the index of the
+    offending gain in ``.index``, or None for the sum rule) where the firmware returns
+    TAU_ERR_RANGE."""
+    s_lo = GAIN_SHIFT_MAX
+    for i, (m, s) in enumerate(gains):
+        if m == 0:
+            continue
+        if not GAIN_ACC_SHIFT_MIN <= s <= GAIN_SHIFT_MAX or m == -(1 << 31):
+            err = QuantizationError(
+                f"gain {i}: shift {s} outside [{GAIN_ACC_SHIFT_MIN}, 62] or mantissa INT32_MIN"
+            )
+            err.index = i  # type: ignore[attr-defined]
+            raise err
+        s_lo = min(s_lo, s)
+    S = min(s_lo, s_max)
+    while S >= GAIN_ACC_SHIFT_MIN:
+        if sum(abs(shr_round(m, s - S)) for m, s in gains if m != 0) < sum_max:
+            break
+        S -= 1
+    if S < GAIN_ACC_SHIFT_MIN:
+        err = QuantizationError("mantissa sum too large at every shift >= 5")
+        err.index = None  # type: ignore[attr-defined]
+        raise err
+    out = [0 if m == 0 else shr_round(m, s - S) for m, s in gains]
+    for i, (a, (m, _)) in enumerate(zip(out, gains, strict=True)):
+        if m != 0 and -MANT_MIN < a < MANT_MIN:
+            err = QuantizationError(
+                f"gain {i}: fewer than 24 significant bits at the common shift {S}"
+            )
+            err.index = i  # type: ignore[attr-defined]
+            raise err
+    return S, out
+
+
+def pid_tdf_align(
+    kp: tuple[int, int], kd: tuple[int, int], ki: tuple[int, int], k0: tuple[int, int]
+) -> dict:
+    """The gain part of ``tau_pid_tdf`` ``derive()``: common shift S of kp, K0 (and kd on the grid
+    or pre-scaled by 2^dsh), and the effective integral gain. Returns the effective (m, s) of each
+    gain as the firmware uses it (kp, K0, kd at S or kd at its own shift; ki as |m| 2^-si)."""
+    for nm, (m, s) in (("kp", kp), ("kd", kd), ("ki", ki), ("K0", k0)):
+        if m != 0 and (not GAIN_ACC_SHIFT_MIN <= s <= GAIN_SHIFT_MAX or m == -(1 << 31)):
+            raise QuantizationError(f"gain {nm}: shift {s} outside [5, 62]")
+    S0 = PID_TDF_SHIFT_MAX
+    for m, s in (kp, k0):
+        if m != 0 and s < S0:
+            S0 = s
+    S = S0
+    res = None
+    while S >= GAIN_ACC_SHIFT_MIN:
+        a_p = 0 if kp[0] == 0 else shr_round(kp[0], kp[1] - S)
+        a_0 = 0 if k0[0] == 0 else shr_round(k0[0], k0[1] - S)
+        a_d, dsh, d_own = 0, 0, False
+        if kd[0] != 0:
+            if kd[1] <= S:
+                a_d, dsh, d_own = kd[0], S - kd[1], True
+            else:
+                a_d = shr_round(kd[0], kd[1] - S)
+        if abs(a_p + a_0) + abs(a_d) + abs(a_0) < PID_TDF_MANT_SUM_MAX:
+            for nm, a, g in (("kp", a_p, kp), ("K0", a_0, k0), ("kd", a_d, kd)):
+                if g[0] != 0 and -MANT_MIN < a < MANT_MIN:
+                    raise QuantizationError(
+                        f"gain {nm}: fewer than 24 significant bits on the PID grid (shift {S})"
+                    )
+            res = (a_p, a_0, a_d, dsh, d_own)
+            break
+        S -= 1
+    if res is None:
+        raise QuantizationError("gains kp, K0, kd: mantissa sum too large at every shift >= 5")
+    a_p, a_0, a_d, dsh, d_own = res
+    if dsh > PID_TDF_DSHIFT_MAX:
+        raise QuantizationError(
+            f"gain kd: {dsh} bits above the proportional grid (max {PID_TDF_DSHIFT_MAX})"
+        )
+    out = {"S": S, "kp": (a_p, S), "K0": (a_0, S), "kd": (a_d, kd[1] if d_own else S), "dsh": dsh}
+    if ki[0] != 0:
+        m, si = abs(ki[0]), ki[1]
+        while m < (1 << 30) and si < 94:
+            m <<= 1
+            si += 1
+        di = si - S
+        if di < 2:
+            # tau_pid_tdf rounds m by 2^(2 - di) but then weighs it at 2^-(S + 2), which is not the
+            # value given (reported to the firmware owner); refuse rather than emit a wrong ki
+            raise QuantizationError(
+                f"gain ki: per-sample ki is within 2^{2 - di} of the proportional grid (shift "
+                f"{si} vs {S}); the firmware cannot carry it exactly: lower ki or raise kp/K0"
+            )
+        if di > 32:
+            raise QuantizationError(
+                f"gain ki: below the integrator resolution 2^-(S+2) = 2^-{S + 2}"
+            )
+        out["ki"] = ((m if ki[0] > 0 else -m), si)
+    else:
+        out["ki"] = (0, ki[1])
+    return out
+
+
+def fblin_group(values: Sequence[float]) -> list[tuple[int, int]]:
+    """``quantise_group`` (tau_fblin.c): one shift s <= 32 for the group, sum |m| <= 2^31."""
+    tot = 0.0
+    for v in values:
+        if not math.isfinite(v) or abs(v) > 1e30:
+            raise QuantizationError(f"gain {v!r}: not finite")
+        tot += abs(v)
+    s = FBLIN_SHIFT_MAX
+    if tot > 0.0:
+        lim = 2147483648.0
+        if tot > lim:
+            raise QuantizationError(f"gain group sum {tot:.6g} exceeds 2^31")
+        s, scaled = 0, tot
+        while s < FBLIN_SHIFT_MAX and scaled * 2.0 <= lim:
+            scaled *= 2.0
+            s += 1
+    while s >= 1:
+        ms = [_round_away(v * 2.0**s) for v in values]
+        if all(abs(m) <= 2147483647 for m in ms) and sum(abs(m) for m in ms) <= FBLIN_MANT_SUM_MAX:
+            return [(m, s) for m in ms]
+        s -= 1
+    raise QuantizationError("gain group: no shift in [1, 32] fits")
+
+
+def q31_from_double(v: float) -> int:
+    """``tau_q31_from_double``: nearest Q31, ties away from zero, saturated; NaN gives 0."""
+    if v != v:
+        return 0
+    x = v * 2147483648.0
+    if x >= 2147483647.0:
+        return 2147483647
+    if x <= -2147483648.0:
+        return -2147483648
+    return max(-2147483648, min(2147483647, _round_away(x)))
+
+
+# ---------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class QuantizedGain:
+    """One gain: physical value and unit, factor to firmware units, the intended firmware value,
+    the scaled gain (m, s) as the controller config must hold it, and the errors."""
+
+    name: str
+    physical: float
+    factor: float
+    value: float
+    m: int
+    s: int
+    rel_err: float
+    physical_quantized: float
+    unit: str = ""
+    cfg_sign: int = 1
+
+    @property
+    def quantized(self) -> float:
+        return gain_to_double(self.m, self.s)
+
+    def to_dict(self) -> dict:
+        return {
+            "value": self.value,
+            "m": self.m,
+            "s": self.s,
+            "quantized": self.quantized,
+            "rel_err": self.rel_err,
+            "physical": self.physical,
+            "physical_quantized": self.physical_quantized,
+            "factor": self.factor,
+            "unit": self.unit,
+            "cfg_sign": self.cfg_sign,
+        }
+
+
+@dataclass(frozen=True)
+class QuantizedDelay:
+    """A delay: seconds, integer samples, error (samples / rate - seconds), line capacity."""
+
+    name: str
+    seconds: float
+    samples: int
+    error_s: float
+    capacity: int
+
+    def to_dict(self) -> dict:
+        return {
+            "seconds": self.seconds,
+            "samples": self.samples,
+            "error_s": self.error_s,
+            "capacity": self.capacity,
+        }
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Full scales [SI] per signal. ``pos``/``vel`` per generalized coordinate, ``u`` the actuator
+    full scale; ``z`` the fblin coordinate scales (P, W, Z3, Z4, Z5) when used."""
+
+    pos: tuple[float, ...]
+    vel: tuple[float, ...]
+    u: float
+    z: tuple[float, ...] = ()
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        d = {"pos_fs": list(self.pos), "vel_fs": list(self.vel), "u_fs": self.u}
+        if self.z:
+            d["z_fs"] = dict(zip(("P", "W", "Z3", "Z4", "Z5"), self.z, strict=True))
+        d["notes"] = list(self.notes)
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class FirmwareConfig:
+    """The quantized controller configuration (see docs/fixed-point.md for the JSON schema)."""
+
+    scenario: str
+    controller: str
+    rate_hz: float
+    scales: Scales
+    gains: Mapping[str, QuantizedGain]
+    delays: Mapping[str, QuantizedDelay]
+    q31: Mapping[str, int]
+    options: Mapping[str, object]
+    grid: Mapping[str, int]
+    signals: Mapping[str, object]
+    warnings: tuple[str, ...] = ()
+    spectrum: Mapping[str, object] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "schema": 1,
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "rate_hz": self.rate_hz,
+            "period_s": 1.0 / self.rate_hz,
+            "scales": self.scales.to_dict(),
+            "gains": {k: g.to_dict() for k, g in self.gains.items()},
+            "delays": {k: d.to_dict() for k, d in self.delays.items()},
+            "q31": dict(self.q31),
+            "options": dict(self.options),
+            "grid": dict(self.grid),
+            "signals": dict(self.signals),
+            "warnings": list(self.warnings),
+            "spectrum": dict(self.spectrum),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def physical_gains(self) -> dict:
+        """The quantized gains in the scenario's physical units and names (vectors rebuilt), plus
+        velocity_beta / d_beta: the ``gains`` argument of
+        :func:`tauctl.sampled.sampled_spectrum`."""
+        out: dict[str, object] = {}
+        vec: dict[str, dict[int, float]] = {}
+        for g in self.gains.values():
+            if "[" in g.name:
+                base, idx = g.name[:-1].split("[")
+                vec.setdefault(base, {})[int(idx)] = g.physical_quantized
+            else:
+                out[g.name] = g.physical_quantized
+        for base, d in vec.items():
+            out[base] = [d[i] for i in range(len(d))]
+        for key in ("velocity_beta", "d_beta"):
+            if key in self.options:
+                out[key] = self.options[key]
+        return out
+
+    def delay_samples(self) -> dict[str, int]:
+        return {k: d.samples for k, d in self.delays.items()}
+
+
+# ---------------------------------------------------------------- scales
+
+
+def _pow2_ceil(x: float) -> float:
+    if not math.isfinite(x) or x <= 0:
+        raise ModelError(f"full scale: expected a positive range, got {x!r}")
+    return 2.0 ** math.ceil(math.log2(x) - 1e-12)
+
+
+_ROTARY = {"flexible_joint", "two_link_arm"}
+
+
+def _default_scales(
+    sc, pos_range, vel_range, u_fs
+) -> tuple[list[float], list[float], float, list[str]]:
+    from .models import linear_plant
+
+    plant = linear_plant(sc)
+    nq = plant.nq
+    notes: list[str] = []
+
+    def vec(val, name):
+        if val is None:
+            return None
+        arr = [float(x) for x in (val if isinstance(val, (list, tuple)) else [val])]
+        if len(arr) == 1:
+            arr = arr * nq  # one range for every coordinate
+        if len(arr) != nq or not all(math.isfinite(x) and x > 0 for x in arr):
+            raise ModelError(
+                f"{name}: expected {nq} positive ranges (one per coordinate), got {val!r}"
+            )
+        return arr
+
+    pr = vec(pos_range, "pos_range")
+    if pr is None:
+        amp = abs(sc.reference.amplitude)
+        if sc.reference.kind == "ramp":  # the position follows v t over the whole run
+            amp = max(amp, abs(sc.reference.velocity) * sc.sim.duration)
+        init = max([abs(x) for x in sc.initial.q] + [0.0])
+        base = 2.0 * max(amp, init)
+        if base == 0.0:
+            base = math.pi if plant.model in _ROTARY else 1.0
+            notes.append(f"pos_range: no reference amplitude or initial offset; took {base:g}")
+        else:
+            notes.append(f"pos_range: 2 x max(|reference excursion|, |initial q|) = {base:g}")
+        pr = [base] * nq
+    vr = vec(vel_range, "vel_range")
+    if vr is None:
+        wmax = max(float(np.max(np.abs(plant.open_loop_poles()))), 2 * math.pi)
+        wmax = max(wmax, 2 * math.pi / max(sc.sim.duration, 1e-9))
+        vr = [p * wmax for p in pr]
+        notes.append(f"vel_range: pos_range x max|open-loop pole| ({wmax:.4g} rad/s)")
+    if u_fs is None:
+        ctrl = sc.controller
+        cand = [
+            sc.actuator.limit,
+            abs(ctrl.get("u_max", 0.0) or 0.0),
+            abs(ctrl.get("u_min", 0.0) or 0.0),
+        ]
+        if ctrl.kind == "pd":
+            cand.append(ctrl["Q"])
+        u_fs = max(cand)
+        if u_fs > 0:
+            notes.append(f"u_fs: actuator limit / controller limits ({u_fs:g})")
+        elif ctrl.kind in ("fblin_pr", "fblin_fs"):
+            u_fs = 24.0
+            notes.append(
+                "u_fs: no actuator limit; the fblin default U = 24 V (tau_fblin_scales_default)"
+            )
+        else:
+            worst = _worst_output(sc, [_pow2_ceil(x) for x in pr], [_pow2_ceil(x) for x in vr])
+            if worst <= 0:
+                raise ModelError(
+                    "u_fs: the actuator full scale is needed (no actuator.limit, u_max or Q in the "
+                    "scenario, and the gains are zero); give --u-fs"
+                )
+            u_fs = _pow2_ceil(worst)
+            notes.append(
+                f"u_fs: no actuator limit; the worst-case |u| at the input full scales is "
+                f"{worst:.4g}, next power of two {u_fs:g}"
+            )
+    u_fs = float(u_fs)
+    if not math.isfinite(u_fs) or u_fs <= 0:
+        raise ModelError(f"u_fs: expected a positive actuator full scale, got {u_fs!r}")
+    return [_pow2_ceil(x) for x in pr], [_pow2_ceil(x) for x in vr], u_fs, notes
+
+
+def _worst_output(sc, pos: list[float], vel: list[float]) -> float:
+    """sum |gain| x input full scale of the law (the largest |u| the inputs can produce; the
+    PID integral is limited to 2 output full scales by the firmware and not counted)."""
+    p = sc.controller.params
+    k = sc.controller.kind
+    if k == "pd":
+        c = p["channel"]
+        return abs(p["kp"]) * pos[c] + abs(p["kd"]) * vel[c]
+    if k == "pr":
+        return (
+            (abs(p["kp"]) + abs(p["kr"])) * pos[0]
+            + abs(p["alpha1"]) * pos[1]
+            + abs(p["alpha2"]) * vel[1]
+        )
+    if k == "pid_tdf":
+        c = p["channel"]
+        return (abs(p["kp"]) + 2 * abs(p["K0"])) * pos[c] + abs(p["kd"]) * vel[c]
+    if k == "receptance":
+        return sum(abs(f) * v for f, v in zip(p["f"], vel, strict=False)) + sum(
+            abs(g) * q for g, q in zip(p["g"], pos, strict=False)
+        )
+    return 0.0
+
+
+# ---------------------------------------------------------------- controller specs
+
+
+@dataclass
+class _Spec:
+    """Gains of one controller: name -> (physical value, input signal key, extra factor, cfg sign,
+    unit); grid: 'common' (one tau_ctl_align group), 'pid', 'fblin_fs'."""
+
+    grid: str
+    gains: list[tuple[str, float, str, float, int, int, str]]
+    delays: list[tuple[str, float]]
+
+
+def _spec(sc) -> _Spec:
+    c = sc.controller
+    p = c.params
+    kind = c.kind
+    ts = sc.loop.period
+    unit_u = {
+        "two_mass": "N",
+        "flexible_joint": "V",
+        "motion_stage": "N",
+        "two_link_arm": "N m",
+    }.get(sc.plant.model, "u")
+    # (name, physical value, input signal, extra factor, align sign, cfg sign, unit):
+    # align sign = the sign the firmware's init applies before aligning the grid (tau_pd negates
+    # kp, kd; tau_pr_cfg_eq42 negates kp, alpha1, alpha2); cfg sign = the sign of the cfg field
+    # relative to the law's (paper's) value.
+    if kind == "pd":
+        ch = p["channel"]
+        gains = [
+            ("kp", p["kp"], f"pos{ch}", 1.0, -1, 1, f"{unit_u}/pos"),
+            ("kd", p["kd"], f"vel{ch}", 1.0, -1, 1, f"{unit_u}/vel"),
+        ]
+        return _Spec("common", gains, [("tau", p["tau"])])
+    if kind in ("pr", "fblin_pr"):
+        # Eq. (42): pr on the plant state (pos0, vel0, pos1, vel1), fblin_pr on z = (z1..z4)
+        x = ("x0", "x2", "x3") if kind == "pr" else ("z0", "z2", "z3")
+        un = (
+            (unit_u + "/x1", unit_u + "/x3", unit_u + "/x4")
+            if kind == "pr"
+            else ("1/s^4", "1/s^2", "1/s")
+        )
+        gains = [
+            ("kp", p["kp"], x[0], 1.0, -1, -1, un[0]),
+            ("alpha1", p["alpha1"], x[1], 1.0, -1, -1, un[1]),
+            ("alpha2", p["alpha2"], x[2], 1.0, -1, -1, un[2]),
+            ("kr", p["kr"], x[0], 1.0, 1, 1, un[0]),
+        ]
+        return _Spec("common", gains, [("tau", p["tau"])])
+    if kind == "fblin_fs":
+        units = ("1/s^4", "1/s^3", "1/s^2", "1/s")
+        gains = [(f"beta[{i}]", p["beta"][i], f"z{i}", 1.0, 1, 1, units[i]) for i in range(4)]
+        return _Spec("fblin_fs", gains, [])
+    if kind == "pid_tdf":
+        y = f"pos{p['channel']}"
+        gains = [
+            ("kp", p["kp"], y, 1.0, 1, 1, f"{unit_u}/pos"),
+            ("kd", p["kd"], y, 1.0 / ts, 1, 1, f"{unit_u}/(pos/s); firmware per sample: x 1/Ts"),
+            ("ki", p["ki"], y, ts, 1, 1, f"{unit_u}/(pos s); firmware per sample: x Ts"),
+            ("K0", p["K0"], y, 1.0, 1, 1, f"{unit_u}/pos"),
+        ]
+        return _Spec("pid", gains, [("T", p["T"])])
+    if kind == "receptance":
+        n = len(p["f"])
+        gains = [(f"f[{i}]", p["f"][i], f"vel{i}", 1.0, 1, 1, f"{unit_u}/vel") for i in range(n)]
+        gains += [(f"g[{i}]", p["g"][i], f"pos{i}", 1.0, 1, 1, f"{unit_u}/pos") for i in range(n)]
+        return _Spec("common", gains, [("tau_f", p["tau_f"]), ("tau_g", p["tau_g"])])
+    raise QuantizationError(f"controller.kind = {kind!r}: nothing to quantize (no gains)")
+
+
+def _signal_fs(key: str, scales: Scales) -> float:
+    if key.startswith("pos"):
+        return scales.pos[int(key[3:])]
+    if key.startswith("vel"):
+        return scales.vel[int(key[3:])]
+    if key.startswith("x"):  # PR plant state (pos0, vel0, pos1, vel1)
+        i = int(key[1:])
+        return (scales.pos if i % 2 == 0 else scales.vel)[i // 2]
+    if key.startswith("z"):
+        return scales.z[int(key[1:])]
+    raise KeyError(key)
+
+
+def _set_signal_fs(key: str, scales: Scales, value: float) -> Scales:
+    if key.startswith("pos") or key.startswith("vel") or key.startswith("x"):
+        if key.startswith("x"):
+            i = int(key[1:])
+            key = ("pos" if i % 2 == 0 else "vel") + str(i // 2)
+        arr = list(scales.pos if key.startswith("pos") else scales.vel)
+        arr[int(key[3:])] = value
+        return replace(
+            scales, **({"pos": tuple(arr)} if key.startswith("pos") else {"vel": tuple(arr)})
+        )
+    arr = list(scales.z)
+    arr[int(key[1:])] = value
+    return replace(scales, z=tuple(arr))
+
+
+def _out_fs(spec: _Spec, scales: Scales) -> float:
+    return (
+        scales.z[4]
+        if spec.grid in ("fblin_fs",) or (spec.gains and spec.gains[0][2].startswith("z"))
+        else scales.u
+    )
+
+
+def _too_large(
+    name: str, phys: float, factor: float, fw: float, sig: str, in_fs: float, out_fs: float
+) -> QuantizationError:
+    return QuantizationError(
+        f"gain {name} = {phys:.6g}: exceeds the largest representable value {_LIMIT / factor:.3g} "
+        f"at the full scales {sig} = {in_fs:g}, output = {out_fs:g} (firmware value {fw:.4g} >= "
+        f"2^26 = 6.7e7 at shift >= 5); lower the gain or the input full scale, or raise the "
+        f"output full scale"
+    )
+
+
+def _quantize_gains(
+    spec: _Spec, scales: Scales, kind: str
+) -> tuple[Scales, dict[str, QuantizedGain], dict, list[str]]:
+    notes: list[str] = []
+    for _ in range(64):
+        out_fs = _out_fs(spec, scales)
+        fw = {}
+        for name, phys, sig, extra, *_ in spec.gains:
+            in_fs = _signal_fs(sig, scales)
+            factor = extra * in_fs / out_fs
+            v = phys * factor
+            if not math.isfinite(v):
+                raise QuantizationError(f"gain {name} = {phys!r}: not a finite number")
+            if abs(v) >= _LIMIT and spec.grid != "fblin_fs":
+                raise _too_large(name, phys, factor, v, sig, in_fs, out_fs)
+            fw[name] = (v, factor, sig)
+        if spec.grid == "pid":
+            # the proportional grid's shift is capped at 28: kp, K0 need |fw| >= 2^-4 (25 bits)
+            small = [abs(fw[n][0]) for n in ("kp", "K0") if fw[n][0] != 0]
+            floor_ = 2.0 ** (24 - PID_TDF_SHIFT_MAX)
+            if small and min(small) < floor_:
+                sig = fw["kp"][2]
+                k = math.ceil(math.log2(floor_ / min(small)))
+                new = _signal_fs(sig, scales) * 2.0**k
+                notes.append(
+                    f"{sig}: full scale raised x2^{k} to {new:g} "
+                    "(kp, K0 below 2^-4 on the PID grid)"
+                )
+                scales = _set_signal_fs(sig, scales, new)
+                continue
+            break
+        if spec.grid not in ("common",):
+            break
+        # raise the full scale of inputs whose gains are far below the grid's largest gain
+        big = max(abs(v) for v, _, _ in fw.values())
+        if big == 0:
+            break
+        by_sig: dict[str, float] = {}
+        for v, _, sig in fw.values():
+            by_sig[sig] = max(by_sig.get(sig, 0.0), abs(v))
+        changed = False
+        for sig, g in by_sig.items():
+            if 0 < g < big / 2.0**_SPREAD:
+                k = math.ceil(math.log2(big / (g * 2.0**_SPREAD)))
+                new = _signal_fs(sig, scales) * 2.0**k
+                notes.append(
+                    f"{sig}: full scale raised x2^{k} to {new:g} (its gains were "
+                    f"2^{math.log2(big / g):.1f} below the largest)"
+                )
+                scales = _set_signal_fs(sig, scales, new)
+                changed = True
+        if not changed:
+            break
+    names = [g[0] for g in spec.gains]
+    signs = {g[0]: g[4] for g in spec.gains}
+    units = {g[0]: g[6] for g in spec.gains}
+    raw = {}
+    for name in names:
+        v, _, _ = fw[name]
+        raw[name] = gain_from_double(
+            signs[name] * v,
+            GAIN_ACC_SHIFT_MIN if spec.grid != "fblin_fs" else 1,
+            name=f"gain {name}",
+        )
+    grid: dict[str, int] = {}
+    eff: dict[str, tuple[int, int]] = {}
+    if spec.grid == "common":
+        try:
+            S, ms = align([raw[n] for n in names], _SHIFT_MAX[kind], _MANT_SUM_MAX[kind])
+        except QuantizationError as exc:
+            idx = getattr(exc, "index", None)
+            who = f"gain {names[idx]}" if idx is not None else "gains " + ", ".join(names)
+            raise QuantizationError(
+                f"{who}: {exc} (cannot share one fixed-point grid; adjust the full scales)"
+            ) from exc
+        if kind == "receptance":
+            n = len(names) // 2
+            for part, sl in (("f", slice(0, n)), ("g", slice(n, None))):
+                if sum(abs(m) for m in ms[sl]) >= _MANT_SUM_MAX[kind]:
+                    # tau_receptance lowers the shared shift until each path fits
+                    while S >= GAIN_ACC_SHIFT_MIN and (
+                        sum(abs(shr_round(m, s - S)) for m, s in [raw[x] for x in names[sl]] if m)
+                        >= _MANT_SUM_MAX[kind]
+                    ):
+                        S -= 1
+                    S, ms = align([raw[x] for x in names], S, _MANT_SUM_MAX[kind] * 2)
+                    notes.append(f"receptance path {part}: common shift lowered to {S}")
+        grid["S"] = S
+        eff = {n: (m, S) for n, m in zip(names, ms, strict=True)}
+    elif spec.grid == "pid":
+        r = pid_tdf_align(raw["kp"], raw["kd"], raw["ki"], raw["K0"])
+        grid = {"S": r["S"], "dsh": r["dsh"]}
+        eff = {k: r[k] for k in ("kp", "kd", "ki", "K0")}
+    elif spec.grid == "fblin_fs":
+        qs = fblin_group([signs[n] * fw[n][0] for n in names])
+        eff = dict(zip(names, qs, strict=True))
+        grid["S"] = qs[0][1]
+    out: dict[str, QuantizedGain] = {}
+    for name, phys, _, _, asign, csign, _ in spec.gains:
+        v, factor, _ = fw[name]
+        m, s = eff[name]
+        m_law = asign * m  # back in the law's sign convention: m_law 2^-s ~ v
+        q = gain_to_double(m_law, s)
+        rel = (q - v) / v if v != 0 else (0.0 if q == 0 else math.inf)
+        out[name] = QuantizedGain(
+            name, float(phys), factor, v, m_law, s, rel, q / factor, units[name], csign
+        )
+    return scales, out, grid, notes
+
+
+def _delay(name: str, tau: float, rate: float, rounding: str) -> QuantizedDelay:
+    tau = float(tau)
+    if not math.isfinite(tau) or tau < 0:
+        raise QuantizationError(f"delay {name} = {tau!r}: expected a finite delay >= 0 [s]")
+    x = tau * rate
+    n = math.ceil(x - 1e-9 * max(1.0, x)) if rounding == "ceil" else math.floor(x + 0.5)
+    if n > DELAY_MAX_CAPACITY - 1:
+        raise QuantizationError(
+            f"delay {name} = {tau:g} s: {n} samples at {rate:g} Hz exceed the largest delay line "
+            f"({DELAY_MAX_CAPACITY - 1} samples)"
+        )
+    cap = 1
+    while cap < n + 1:
+        cap <<= 1
+    return QuantizedDelay(name, tau, int(n), n / rate - tau, cap)
+
+
+# ---------------------------------------------------------------- spectrum shift
+
+
+def _with_gains(sc, phys: Mapping[str, object], delays_s: Mapping[str, float]):
+    params = dict(sc.controller.params)
+    for k, v in phys.items():
+        if k in params:
+            params[k] = tuple(v) if isinstance(v, list) else v
+    for k, v in delays_s.items():
+        params[k] = v
+    return replace(sc, controller=replace(sc.controller, params=MappingProxyType(params)))
+
+
+def _null_vectors(dde, s: complex) -> tuple[np.ndarray, np.ndarray]:
+    u, sv, vh = np.linalg.svd(dde.char_matrix(s))
+    return vh.conj()[-1], u[:, -1]
+
+
+def _spectrum_shift(
+    sc,
+    cfg_phys: Mapping[str, object],
+    delays: Mapping[str, QuantizedDelay],
+    rate: float,
+    count: int,
+) -> dict:
+    from .models import closed_loop
+    from .spectrum import rightmost_roots
+
+    d_q = {k: d.samples / rate for k, d in delays.items()}
+    base_dde = closed_loop(sc)
+    q_sc = _with_gains(sc, cfg_phys, d_q)
+    q_dde = closed_loop(q_sc)
+    sp0 = rightmost_roots(base_dde, count=count)
+    sp1 = rightmost_roots(q_dde, count=count)
+    r0 = [r for r in sp0.roots]
+    r1 = [r for r in sp1.roots]
+    pairs = []
+    used: set[int] = set()
+    for a in r0:
+        best, bj = math.inf, -1
+        for j, b in enumerate(r1):
+            if j in used:
+                continue
+            dist = abs(a.value - b.value)
+            if dist < best:
+                best, bj = dist, j
+        if bj >= 0:
+            used.add(bj)
+            b = r1[bj]
+            pairs.append(
+                {
+                    "design": [a.re, a.im],
+                    "quantized": [b.re, b.im],
+                    "shift": [b.re - a.re, b.im - a.im],
+                    "abs_shift": abs(b.value - a.value),
+                    "multiplicity": a.multiplicity,
+                }
+            )
+    out: dict[str, object] = {
+        "continuous": pairs,
+        "abscissa_design": sp0.abscissa,
+        "abscissa_quantized": sp1.abscissa,
+    }
+    # first-order shift of the rightmost simple root, per parameter
+    lead = r0[0] if r0 else None
+    first: dict[str, object] = {}
+    if lead is not None and lead.multiplicity == 1:
+        s = lead.value
+        v, w = _null_vectors(base_dde, s)
+        dp = w.conj() @ base_dde.char_matrix_derivative(s) @ v
+        params = dict(sc.controller.params)
+        for name, val in cfg_phys.items():
+            if name not in params or name in ("velocity_beta", "d_beta"):
+                continue
+            orig = params[name]
+            if isinstance(orig, (tuple, list)):
+                for i, (o, qv) in enumerate(zip(orig, val, strict=True)):
+                    first[f"{name}[{i}]"] = _sens(sc, name, i, float(o), float(qv), s, v, w, dp)
+            else:
+                first[name] = _sens(sc, name, None, float(orig), float(val), s, v, w, dp)
+        for name, d in delays.items():
+            first[f"delay {name}"] = _sens(sc, name, None, d.seconds, d.samples / rate, s, v, w, dp)
+        out["first_order_rightmost"] = {"root": [s.real, s.imag], "by_parameter": first}
+    elif lead is not None:
+        out["first_order_rightmost"] = {
+            "root": [lead.re, lead.im],
+            "note": f"multiple root (x{lead.multiplicity}): no first-order sensitivity; "
+            "see the recomputed roots",
+        }
+    return out
+
+
+def _sens(sc, name, idx, orig, new, s, v, w, dp) -> dict:
+    from .models import closed_loop
+
+    h = 1e-6 * max(abs(orig), 1e-12) if orig != 0 else 1e-9
+    mats = []
+    for val in (orig + h, orig - h):
+        params = dict(sc.controller.params)
+        if idx is None:
+            params[name] = val
+        else:
+            arr = list(params[name])
+            arr[idx] = val
+            params[name] = tuple(arr)
+        mats.append(
+            closed_loop(
+                replace(sc, controller=replace(sc.controller, params=MappingProxyType(params)))
+            ).char_matrix(s)
+        )
+    d_delta = (mats[0] - mats[1]) / (2 * h)
+    dl = -(w.conj() @ d_delta @ v) / dp
+    shift = dl * (new - orig)
+    return {
+        "dlambda_dp": [dl.real, dl.imag],
+        "delta_p": new - orig,
+        "shift": [shift.real, shift.imag],
+    }
+
+
+# ---------------------------------------------------------------- main entry
+
+
+def quantize(
+    sc,
+    *,
+    pos_range: float | Sequence[float] | None = None,
+    vel_range: float | Sequence[float] | None = None,
+    u_fs: float | None = None,
+    z_scales: Sequence[float] | None = None,
+    rounding: str = "round",
+    spectrum: bool = True,
+    spectrum_count: int = 6,
+) -> FirmwareConfig:
+    """Quantize the scenario's controller for its loop rate (see the module docstring).
+
+    Parameters
+    ----------
+    sc : Scenario
+        A closed-loop scenario (tauctl.scenario.load).
+    pos_range, vel_range : float or per-coordinate sequence, optional
+        Largest |position| [rad or m] and |velocity| [rad/s or m/s] the loop must carry; the full
+        scales are the next powers of two (then raised where the grid needs it).
+    u_fs : float, optional
+        Actuator full scale [N, N m or V]; default the actuator limit (or u_max, Q).
+    z_scales : (P, W, Z3, Z4, Z5), optional
+        fblin coordinate scales; default tau_fblin_scales_default (8, 64, 16384, 262144, 2^25).
+    rounding : "round" or "ceil"
+        Integer delays: round(tau rate) (error within +-Ts/2) or ceil(tau rate) (DESIGN.md).
+    spectrum : bool
+        Compute the spectrum shift (continuous and sampled).
+    """
+    if sc.kind != "closed_loop" or sc.controller is None:
+        raise ScenarioError("controller", "a closed-loop scenario with a controller to quantize")
+    if rounding not in ("round", "ceil"):
+        raise ModelError(f"rounding: expected 'round' or 'ceil', got {rounding!r}")
+    rate = sc.loop.rate
+    kind = sc.controller.kind
+    spec = _spec(sc)
+    pos, vel, ufs, notes = _default_scales(sc, pos_range, vel_range, u_fs)
+    z: tuple[float, ...] = ()
+    if kind in ("fblin_pr", "fblin_fs"):
+        z = tuple(float(x) for x in (z_scales or (8.0, 64.0, 16384.0, 262144.0, 33554432.0)))
+        if len(z) != 5 or not all(math.isfinite(x) and x > 0 for x in z):
+            raise ModelError(
+                f"z_scales: expected 5 positive full scales (P, W, Z3, Z4, Z5), got {z_scales!r}"
+            )
+    if z:
+        pos, vel = [z[0]] * len(pos), [z[1]] * len(vel)
+        notes.append(f"fblin: x1, x3 in P = {z[0]:g}, x2, x4 in W = {z[1]:g} (the z scales)")
+    scales = Scales(tuple(pos), tuple(vel), ufs, z, tuple(notes))
+    scales, gains, grid, gnotes = _quantize_gains(spec, scales, kind)
+    scales = replace(scales, notes=scales.notes + tuple(gnotes))
+    delays = {name: _delay(name, tau, rate, rounding) for name, tau in spec.delays}
+    p = sc.controller.params
+    q31: dict[str, int] = {}
+    options: dict[str, object] = {"delay_rounding": rounding}
+    warnings: list[str] = []
+    u_lo, u_hi = p.get("u_min", 0.0) or 0.0, p.get("u_max", 0.0) or 0.0
+    if kind != "pd":
+        if u_lo == 0.0 and u_hi == 0.0:
+            lim = sc.actuator.limit or ufs
+            u_lo, u_hi = -lim, lim
+        q31["u_min"] = q31_from_double(u_lo / ufs)
+        q31["u_max"] = q31_from_double(u_hi / ufs)
+    if kind == "pd":
+        qv = p["Q"] if p["Q"] > 0 else (sc.actuator.limit or ufs)
+        q31["Q"] = q31_from_double(qv / ufs)
+        options["saturation"] = p["saturation"]
+    if kind == "pid_tdf":
+        fc = p["d_filter_hz"]
+        beta = 1.0 - math.exp(-2 * math.pi * fc / rate) if fc > 0 else 1.0
+        q31["d_beta"] = q31_from_double(beta) if fc > 0 else 2147483647
+        options["d_beta"] = q31["d_beta"] / 2147483648.0 if fc > 0 else 1.0
+        q31["kb"] = q31_from_double(p["kb"])
+        options["anti_windup"] = p["anti_windup"]
+    vb = sc.sensor.velocity_beta
+    q31["vel_alpha"] = 2147483647 if vb >= 1.0 else q31_from_double(vb)
+    options["velocity_beta"] = 1.0 if vb >= 1.0 else q31["vel_alpha"] / 2147483648.0
+    # encoder conversions (tau_loop_cfg_t.enc_scale / vel_scale)
+    signals: dict[str, object] = {"channel": p.get("channel", 0)}
+    cpr = sc.sensor.encoder_cpr
+    if cpr > 0:
+        per = (2 * math.pi / cpr) if sc.plant.model in _ROTARY else (1.0 / cpr)
+        for i, (pf, vf) in enumerate(zip(scales.pos, scales.vel, strict=True)):
+            signals[f"enc_scale[{i}]"] = dict(
+                zip(
+                    ("m", "s"),
+                    gain_from_double(2.0**31 * per / pf, 0, f"enc_scale[{i}]"),
+                    strict=True,
+                )
+            )
+            signals[f"vel_scale[{i}]"] = dict(
+                zip(
+                    ("m", "s"),
+                    gain_from_double(2.0**31 * per / (vf * sc.loop.period), 0, f"vel_scale[{i}]"),
+                    strict=True,
+                )
+            )
+        signals["unit_per_count"] = per
+    # overflow check of sums that saturate before the clamp (receptance partial sums)
+    if kind == "receptance":
+        n = len(p["f"])
+        for part, key in (("f", "vel"), ("g", "pos")):
+            worst = sum(abs(gains[f"{part}[{i}]"].quantized) for i in range(n))
+            if worst > 1.0:
+                warnings.append(
+                    f"receptance path {part}: |sum| can reach {worst:.3g} x u_fs at the full "
+                    "scales "
+                    f"and saturates before the delay line (TAU_STATUS_SAT_ACC); raise u_fs or "
+                    f"lower the {key} full scales"
+                )
+    cfg = FirmwareConfig(
+        scenario=sc.name,
+        controller=kind,
+        rate_hz=rate,
+        scales=scales,
+        gains=gains,
+        delays=delays,
+        q31=q31,
+        options=options,
+        grid=grid,
+        signals=signals,
+        warnings=tuple(warnings),
+    )
+    if spectrum:
+        shift = _spectrum_shift(sc, cfg.physical_gains(), delays, rate, spectrum_count)
+        try:
+            from .sampled import sampled_spectrum
+
+            ss = sampled_spectrum(
+                sc, gains=cfg.physical_gains(), delays=cfg.delay_samples(), count=spectrum_count
+            )
+            shift["sampled_quantized"] = [[r.re, r.im, r.multiplicity] for r in ss.roots]
+        except (ModelError, ScenarioError) as exc:  # reported, not fatal
+            shift["sampled_quantized_error"] = str(exc)
+        cfg = replace(cfg, spectrum=shift)
+    return cfg
+
+
+# ---------------------------------------------------------------- C header
+
+
+def _cname(name: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in name).upper()
+
+
+def c_header(cfg: FirmwareConfig) -> str:
+    """A C99 header with one macro per gain/delay/limit and an initializer for the controller's
+    config struct (``TAU_CFG_<SCENARIO>_INIT``), e.g. ``static const tau_pd_cfg_t c = ...;``."""
+    P = "TAU_CFG_" + _cname(cfg.scenario)
+    g, d, q = cfg.gains, cfg.delays, cfg.q31
+    lines = [
+        f"/* {P.lower()}.h — generated by `tauctl quantize` from scenario {cfg.scenario!r};",
+        f" * do not edit. Controller {cfg.controller} at {cfg.rate_hz:g} Hz. Gains are tau_gain_t",
+        " * {m, s} on the controller's common grid (used exactly by init); delays in samples;",
+        " * limits in Q31.",
+        " * Full scales: pos "
+        + ", ".join(f"{x:g}" for x in cfg.scales.pos)
+        + "; vel "
+        + ", ".join(f"{x:g}" for x in cfg.scales.vel)
+        + f"; u {cfg.scales.u:g}",
+        " */",
+        f"#ifndef {P}_H",
+        f"#define {P}_H",
+        "",
+        '#include "tau/tau_fixed.h"',
+    ]
+    inc = {
+        "pd": "tau_pd.h",
+        "pr": "tau_pr.h",
+        "fblin_pr": "tau_pr.h",
+        "pid_tdf": "tau_pid_tdf.h",
+        "receptance": "tau_receptance.h",
+        "fblin_fs": "tau_fblin.h",
+    }[cfg.controller]
+    lines += [
+        f'#include "tau/{inc}"',
+        "",
+        f"#define {P}_RATE_MHZ {round(cfg.rate_hz * 1000)}u /* loop rate [mHz] */",
+    ]
+
+    def gm(name: str) -> str:
+        x = g[name]
+        return f"{{{x.cfg_sign * x.m}, {x.s}}}"
+
+    for name, x in g.items():
+        lines.append(
+            f"#define {P}_GAIN_{_cname(name)} ((tau_gain_t){{{x.cfg_sign * x.m}, {x.s}}}) "
+            f"/* {name} = {x.physical:.9g} {x.unit}: fw {x.value:.9g}, rel err {x.rel_err:.2e} */"
+        )
+    for name, x in d.items():
+        lines.append(
+            f"#define {P}_DELAY_{_cname(name)} {x.samples}u /* {name} = {x.seconds:.9g} s, "
+            f"error {x.error_s:+.3g} s; capacity >= {x.capacity} */"
+        )
+    for name, v in q.items():
+        lines.append(f"#define {P}_Q31_{_cname(name)} ((tau_q31_t){v})")
+    k = cfg.controller
+    if k == "pd":
+        sat = "TAU_PD_SAT_TANH" if cfg.options.get("saturation") == "tanh" else "TAU_PD_SAT_CLAMP"
+        init = (
+            f"{{.kp = {gm('kp')}, .kd = {gm('kd')}, .q = {q['Q']}, "
+            f".delay = {d['tau'].samples}u, .sat = {sat}}}"
+        )
+    elif k in ("pr", "fblin_pr"):
+        init = (
+            f"{{.n_states = 4, .n_delayed = 1, "
+            f".k = {{{gm('kp')}, {{0, {g['kp'].s}}}, {gm('alpha1')}, {gm('alpha2')}}}, "
+            f".d = {{{{.r = {gm('kr')}, .src = 0, .delay = {d['tau'].samples}u}}}}, "
+            f".u_min = {q['u_min']}, .u_max = {q['u_max']}}}"
+        )
+    elif k == "pid_tdf":
+        aw = (
+            "TAU_PID_TDF_AW_BACKCALC"
+            if cfg.options.get("anti_windup") == "backcalc"
+            else "TAU_PID_TDF_AW_CONDITIONAL"
+        )
+        init = (
+            f"{{.kp = {gm('kp')}, .kd = {gm('kd')}, .ki = {gm('ki')}, .k0 = {gm('K0')}, "
+            f".delay = {d['T'].samples}u, .u_min = {q['u_min']}, .u_max = {q['u_max']}, "
+            f".d_beta = {q['d_beta']}, .kb = {q['kb']}, .aw = {aw}}}"
+        )
+    elif k == "receptance":
+        n = sum(1 for name in g if name.startswith("f["))
+        fs = ", ".join(gm(f"f[{i}]") for i in range(n))
+        gs = ", ".join(gm(f"g[{i}]") for i in range(n))
+        init = (
+            f"{{.n = {n}, .f = {{{fs}}}, .g = {{{gs}}}, .delay_f = {d['tau_f'].samples}u, "
+            f".delay_g = {d['tau_g'].samples}u, .u_min = {q['u_min']}, .u_max = {q['u_max']}}}"
+        )
+    else:  # fblin_fs
+        init = "{.beta = {" + ", ".join(gm(f"beta[{i}]") for i in range(4)) + "}}"
+    lines += [
+        "",
+        f"/* static const {_cfg_type(k)} cfg = {P}_INIT; */",
+        f"#define {P}_INIT {init}",
+        "",
+        f"#endif /* {P}_H */",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _cfg_type(kind: str) -> str:
+    return {
+        "pd": "tau_pd_cfg_t",
+        "pr": "tau_pr_cfg_t",
+        "fblin_pr": "tau_pr_cfg_t",
+        "pid_tdf": "tau_pid_tdf_cfg_t",
+        "receptance": "tau_receptance_cfg_t",
+        "fblin_fs": "tau_fblin_fs_cfg_t",
+    }[kind]

@@ -1,0 +1,405 @@
+"""Quantizer: bit-exact mirrors of the firmware's gain conversions, full scales, delays, the
+generated C header against the real firmware, refusals, and the spectrum shift."""
+
+import ctypes
+import json
+import math
+import os
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from numpy.testing import assert_allclose
+from tauctl.cli import main
+from tauctl.errors import QuantizationError, ScenarioError
+from tauctl.quantize import (
+    align,
+    c_header,
+    fblin_group,
+    gain_from_double,
+    gain_to_double,
+    pid_tdf_align,
+    q31_from_double,
+    quantize,
+    shr_round,
+)
+from tauctl.scenario import load, loads
+
+ROOT = Path(__file__).resolve().parents[2]
+# firmware sources compiled by the C cross-checks (override to test another tree)
+FW = Path(os.environ.get("TAUCTL_TEST_FIRMWARE_ROOT", ROOT))
+CC = shutil.which("cc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+
+
+def test_gain_from_double_hand_vectors():
+    # hand-computed from the algorithm of tau_fixed.c (largest s <= 62 with |v| 2^s < 2^31 - 1/2,
+    # ties away from zero)
+    assert gain_from_double(1.0) == (1 << 30, 30)
+    assert gain_from_double(0.75) == (1610612736, 31)
+    assert gain_from_double(-3.0) == (-1610612736, 29)
+    assert gain_from_double(0.0) == (0, 5)
+    assert gain_from_double(2.0**26 - 1) == (2147483616, 5)  # (2^26 - 1) 2^5
+    assert gain_from_double(2147483647.4 / 32) == (2147483647, 5)
+    assert gain_from_double(2.0**-62, 0) == (1, 62)
+    assert gain_from_double(2.0**-63, 0) == (1, 62)  # 0.5 rounds away from zero
+    assert gain_from_double(1.5 * 2.0**-62, 0) == (2, 62)
+    assert gain_from_double(-2.5 * 2.0**-62, 0) == (-3, 62)
+    for bad in (2.0**26, 2147483647.5 / 32, 1e12, 2.0**-64, 1e-300, math.nan, math.inf):
+        with pytest.raises(QuantizationError):
+            gain_from_double(bad)
+
+
+def test_align_and_shr_round_hand_vectors():
+    # tau_i64_shr_round: round half up
+    assert [shr_round(m, 1) for m in (3, -3, 1, -1, 2)] == [2, -1, 1, 0, 1]
+    assert shr_round(5, 0) == 5 and shr_round(-7, 64) == 0
+    # common shift = smallest shift; the other gain shifted right and rounded half up
+    assert align([(1 << 30, 30), (1 << 30, 32)], 59, 3 << 29) == (30, [1 << 30, 1 << 28])
+    assert align([(-3 << 24, 30), (3 << 24 | 1, 31)], 59, 3 << 29) == (
+        30,
+        [-3 << 24, (3 << 23) + 1],
+    )
+    # the sum rule lowers the shift: 2^30 + 2^30 >= 3 2^29 at S = 30 -> S = 29
+    assert align([(1 << 30, 30), (1 << 30, 30)], 59, 3 << 29) == (29, [1 << 29, 1 << 29])
+    # capped shift
+    assert align([(1 << 30, 61)], 59, 3 << 29) == (59, [1 << 28])
+    with pytest.raises(QuantizationError):  # 2^30 at shift 40 keeps < 24 bits next to shift 20
+        align([(1 << 30, 20), (1 << 30, 40)], 59, 3 << 29)
+    with pytest.raises(QuantizationError):
+        align([(1 << 30, 4)], 59, 3 << 29)  # shift below TAU_GAIN_ACC_SHIFT_MIN
+
+
+def test_fblin_group_and_q31():
+    q = fblin_group([1.7432251, 1.93095703, 19.751875, 2.925])
+    assert len({s for _, s in q}) == 1
+    assert sum(abs(m) for m, _ in q) <= 1 << 31
+    assert q31_from_double(0.5) == 1 << 30 and q31_from_double(1.0) == 2147483647
+    assert q31_from_double(-1.0) == -(1 << 31) and q31_from_double(math.nan) == 0
+
+
+@pytest.fixture(scope="module")
+def libtau(tmp_path_factory):
+    if CC is None:
+        pytest.skip("no C compiler")
+    out = tmp_path_factory.mktemp("lib") / "libtauq.so"
+    src = [FW / "firmware/src" / f for f in ("tau_fixed.c", "tau_ctl.c", "tau_err.c")]
+    subprocess.run(
+        [
+            CC,
+            "-std=c99",
+            "-O2",
+            "-fPIC",
+            "-shared",
+            f"-I{FW}/firmware/include",
+            f"-I{FW}/firmware/src",
+            *map(str, src),
+            "-o",
+            str(out),
+        ],
+        check=True,
+    )
+    return ctypes.CDLL(str(out))
+
+
+class _G(ctypes.Structure):
+    _fields_ = [("m", ctypes.c_int32), ("s", ctypes.c_int8)]
+
+
+def test_gain_from_double_matches_c_bit_for_bit(libtau):
+    f = libtau.tau_gain_from_double
+    f.argtypes = [ctypes.c_double, ctypes.c_int, ctypes.POINTER(_G)]
+    f.restype = ctypes.c_int32
+    rng = random.Random(7)
+    vals = [
+        0.0,
+        1.0,
+        -1.0,
+        2.0**26,
+        -(2.0**26),
+        2.0**-62,
+        2.0**-63,
+        2.0**-64,
+        math.nan,
+        math.inf,
+        2147483647.5 / 32,
+    ]
+    vals += [rng.choice((-1, 1)) * 2.0 ** rng.uniform(-70, 30) for _ in range(20000)]
+    for v in vals:
+        for s_min in (0, 5, 29, 62):
+            g = _G(0, 0)
+            rc = f(v, s_min, ctypes.byref(g))
+            try:
+                ref = gain_from_double(v, s_min)
+            except QuantizationError:
+                ref = None
+            assert (rc == 0) == (ref is not None), (v, s_min)
+            if ref is not None:
+                assert (g.m, g.s) == ref, (v, s_min)
+
+
+def test_align_matches_c_bit_for_bit(libtau):
+    f = libtau.tau_ctl_align
+    f.argtypes = [
+        ctypes.POINTER(_G),
+        ctypes.c_uint,
+        ctypes.c_int,
+        ctypes.c_uint64,
+        ctypes.POINTER(ctypes.c_int32),
+        ctypes.POINTER(ctypes.c_uint32),
+    ]
+    f.restype = ctypes.c_int32
+    rng = random.Random(3)
+    for _ in range(5000):
+        k = rng.randint(1, 8)
+        gs = [
+            (0, 5)
+            if rng.random() < 0.15
+            else gain_from_double(rng.choice((-1, 1)) * 2.0 ** rng.uniform(-15, 25))
+            for _ in range(k)
+        ]
+        s_max, sum_max = rng.choice((28, 59, 62)), rng.choice((3 << 29, 1 << 31, 1 << 26))
+        arr = (_G * k)(*[_G(m, s) for m, s in gs])
+        mo = (ctypes.c_int32 * k)()
+        so = ctypes.c_uint32(0)
+        rc = f(arr, k, s_max, sum_max, mo, ctypes.byref(so))
+        try:
+            ref = align(gs, s_max, sum_max)
+        except QuantizationError:
+            ref = None
+        assert (rc == 0) == (ref is not None)
+        if ref is not None:
+            assert (so.value, list(mo)) == (ref[0], ref[1])
+
+
+_PROBE = r"""
+#include <stdio.h>
+#include "tau/tau_pd.h"
+#include "tau/tau_pr.h"
+#include "tau/tau_pid_tdf.h"
+#include "tau/tau_receptance.h"
+#include "tau/tau_fblin.h"
+#include "pd.h"
+#include "pr.h"
+#include "pid.h"
+#include "rec.h"
+#include "fs.h"
+static int32_t b0[1024], b1[1024];
+int main(void) {
+    static const tau_pd_cfg_t pd = TAU_CFG_Q_PD_INIT;
+    static const tau_pr_cfg_t pr = TAU_CFG_Q_PR_INIT;
+    static const tau_pid_tdf_cfg_t pid = TAU_CFG_Q_PID_INIT;
+    static const tau_receptance_cfg_t rec = TAU_CFG_Q_REC_INIT;
+    static const tau_fblin_fs_cfg_t fs = TAU_CFG_Q_FS_INIT;
+    static tau_pd_t c1;
+    static tau_pr_t c2;
+    static tau_pid_tdf_t c3;
+    static tau_receptance_t c4;
+    int32_t *bufs[1] = {b0}; uint32_t caps[1] = {1024};
+    int e1 = (int)tau_pd_init(&c1, &pd, b0, 1024); /* before reading c1 (argument order) */
+    printf("pd %d %d %d\n", e1, c1.m[0], c1.m[1]);
+    int e2 = (int)tau_pr_init(&c2, &pr, bufs, caps);
+    printf("pr %d %d %d %d %d\n", e2, c2.k_m[0], c2.k_m[2], c2.k_m[3], c2.d_m[0]);
+    int e3 = (int)tau_pid_tdf_init(&c3, &pid, b0, 1024);
+    printf("pid %d %d %d %d %u %u %u\n", e3, c3.m_p, c3.m_d, c3.m_0, c3.m_i, c3.s, c3.dsh);
+    int e4 = (int)tau_receptance_init(&c4, &rec, b0, 1024, b1, 1024);
+    printf("rec %d %d %d %d %d\n", e4, c4.mf[0], c4.mf[1], c4.mg[0], c4.mg[1]);
+    printf("fs %d\n", (int)tau_fblin_fs_check(&fs));
+    return 0;
+}
+"""
+
+
+def _sc(text: str):
+    return loads(text)
+
+
+_PD = """schema = 1
+name = "q-pd"
+[plant]
+model = "two_mass"
+[actuator]
+limit = 2000.0
+[controller]
+kind = "pd"
+kp = 2000.0
+kd = 100.0
+tau = 0.01
+Q = 2000.0
+[loop]
+rate = 1000.0
+[reference]
+amplitude = 0.01
+"""
+
+
+@needs_cc
+def test_header_compiles_and_init_uses_gains_exactly(tmp_path):
+    cfgs = {
+        "pd": quantize(_sc(_PD), spectrum=False),
+        "pr": quantize(load(ROOT / "scenarios/ochoa2019-pr-sigma-star.toml"), spectrum=False),
+        "pid": quantize(load(ROOT / "scenarios/gupta2020-pid-tdf-stable.toml"), spectrum=False),
+        "rec": quantize(load(ROOT / "scenarios/araujo2021-tc1-k.toml"), spectrum=False),
+        "fs": quantize(load(ROOT / "scenarios/ochoa2019-fs.toml"), spectrum=False),
+    }
+    for key, cfg in cfgs.items():
+        text = c_header(replace_name(cfg, f"q_{key}"))
+        (tmp_path / f"{key}.h").write_text(text)
+    (tmp_path / "probe.c").write_text(_PROBE)
+    mods = ("fixed", "ctl", "err", "delay", "pd", "pr", "pid_tdf", "receptance", "fblin", "trig")
+    srcs = [str(FW / "firmware/src" / f"tau_{m}.c") for m in mods]
+    exe = tmp_path / "probe"
+    subprocess.run(
+        [
+            CC,
+            "-std=c99",
+            "-O1",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-Wshadow",
+            "-Wundef",
+            f"-I{FW}/firmware/include",
+            f"-I{FW}/firmware/src",
+            f"-I{tmp_path}",
+            str(tmp_path / "probe.c"),
+            *srcs,
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
+    out = {
+        ln.split()[0]: [int(x) for x in ln.split()[1:]]
+        for ln in subprocess.run(
+            [str(exe)], capture_output=True, text=True, check=True
+        ).stdout.splitlines()
+    }
+    g = cfgs["pd"].gains
+    assert out["pd"] == [0, -g["kp"].m, -g["kd"].m]  # tau_pd holds -kp, -kd at the common shift
+    g = cfgs["pr"].gains
+    assert out["pr"] == [0, -g["kp"].m, -g["alpha1"].m, -g["alpha2"].m, g["kr"].m]
+    g = cfgs["pid"].gains
+    S = cfgs["pid"].grid["S"]
+    assert out["pid"][:4] == [0, -(g["kp"].m + g["K0"].m), -g["kd"].m, g["K0"].m]
+    assert out["pid"][5] == S and g["kp"].s == g["K0"].s == S
+    assert gain_to_double(out["pid"][4], g["ki"].s) == pytest.approx(
+        abs(g["ki"].quantized), rel=0, abs=0
+    )
+    g = cfgs["rec"].gains
+    assert out["rec"] == [0, g["f[0]"].m, g["f[1]"].m, g["g[0]"].m, g["g[1]"].m]
+    assert out["fs"] == [0]
+
+
+def replace_name(cfg, name):
+    from dataclasses import replace
+
+    return replace(cfg, scenario=name)
+
+
+def test_pr_sigma_star_config():
+    # ochoa2019 Sec. 6.3 gains on z (fblin_pr) at 10 kHz: tau* = 0.0349217 s -> 349 samples
+    cfg = quantize(load(ROOT / "scenarios/ochoa2019-pr-sigma-star.toml"))
+    d = cfg.delays["tau"]
+    assert d.samples == 349
+    assert_allclose(d.error_s, 349 / 1e4 - 0.03492174237004644, rtol=1e-12)
+    for g in cfg.gains.values():
+        assert abs(g.rel_err) < 2.0**-24  # every gain keeps >= 25 bits
+        assert_allclose(gain_to_double(g.m, g.s), g.value * (1 + g.rel_err), rtol=1e-15)
+    # the triple root is the most delay-sensitive thing here: a 22 us rounding splits it
+    sh = cfg.spectrum["continuous"][0]
+    assert sh["multiplicity"] == 3
+    assert 0.5 < sh["abs_shift"] < 10
+    assert "multiple root" in cfg.spectrum["first_order_rightmost"]["note"]
+
+
+def test_first_order_shift_predicts_recomputed_shift():
+    # a simple rightmost pair (araujo test case 1, k): sum of per-parameter first-order shifts
+    cfg = quantize(load(ROOT / "scenarios/araujo2021-tc1-k.toml"))
+    rec = cfg.spectrum["continuous"][0]
+    by = cfg.spectrum["first_order_rightmost"]["by_parameter"]
+    pred = sum(complex(*v["shift"]) for v in by.values())
+    got = complex(*rec["shift"])
+    assert abs(got) > 0
+    assert abs(pred - got) <= 0.05 * abs(got) + 1e-12
+
+
+def test_pd_scales_keep_gains_on_one_grid():
+    # Kd v_fs / u_fs far below Kp x_fs / u_fs: the velocity full scale is raised until within 2^6
+    sc = _sc(_PD.replace("kd = 100.0", "kd = 0.01"))
+    cfg = quantize(sc, spectrum=False)
+    kp, kd = cfg.gains["kp"], cfg.gains["kd"]
+    assert kp.s == kd.s
+    assert abs(kd.value) * 2**6 >= abs(kp.value) / 2
+    assert any("raised" in n for n in cfg.scales.notes)
+    assert abs(kd.m) >= 1 << 23
+
+
+def test_refuses_unrepresentable_gain_naming_it():
+    sc = _sc(_PD.replace("kp = 2000.0", "kp = 1e15"))
+    with pytest.raises(
+        QuantizationError, match=r"gain kp = 1e\+15: exceeds the largest representable value"
+    ):
+        quantize(sc, spectrum=False)
+
+
+def test_refuses_long_delay_naming_it():
+    sc = _sc(_PD.replace("tau = 0.01", "tau = 100.0"))
+    with pytest.raises(QuantizationError, match=r"delay tau = 100 s: 100000 samples"):
+        quantize(sc, spectrum=False)
+
+
+def test_bad_scenarios_are_refused():
+    with pytest.raises(ScenarioError, match="controller.tau"):
+        _sc(_PD.replace("tau = 0.01", "tau = -0.01"))
+    with pytest.raises(ScenarioError, match="controller.kp"):
+        _sc(_PD.replace("kp = 2000.0", "kp = nan"))
+    with pytest.raises(ScenarioError):
+        quantize(load(ROOT / "scenarios/dde-lambert.toml"))
+    with pytest.raises(Exception, match="pos_range"):
+        quantize(_sc(_PD), pos_range=[1.0, 2.0, 3.0], spectrum=False)  # 2 coordinates
+
+
+def test_pid_tdf_ki_refusal():
+    # per-sample ki = 3 next to kp = K0 = 0.25 (grid shift 28): ki's shift 29 is within 2 of it,
+    # where tau_pid_tdf cannot carry ki exactly
+    kp = gain_from_double(0.25)
+    with pytest.raises(QuantizationError, match="gain ki"):
+        pid_tdf_align(kp, (0, 5), gain_from_double(3.0), kp)
+    ok = pid_tdf_align(kp, (0, 5), gain_from_double(0.2), kp)  # shift 33: carried exactly
+    assert ok["ki"] == gain_from_double(0.2) and ok["S"] == 28
+
+
+def test_json_schema_and_cli(tmp_path, capsys):
+    out, hdr = tmp_path / "cfg.json", tmp_path / "cfg.h"
+    assert (
+        main(
+            [
+                "quantize",
+                str(ROOT / "scenarios/szaksz2021-pd-stable.toml"),
+                "--json",
+                "--out",
+                str(out),
+                "--header",
+                str(hdr),
+            ]
+        )
+        == 0
+    )
+    d = json.loads(capsys.readouterr().out)
+    assert d == json.loads(out.read_text())
+    assert {"controller", "rate_hz", "scales", "gains", "delays"} <= set(d)
+    assert d["controller"] == "pd" and d["rate_hz"] == 10000.0
+    for g in d["gains"].values():
+        assert {"value", "m", "s", "rel_err"} <= set(g)
+        assert g["m"] * 2.0 ** -g["s"] == pytest.approx(g["quantized"], rel=0, abs=0)
+    for dl in d["delays"].values():
+        assert {"seconds", "samples", "error_s"} <= set(dl)
+    assert "TAU_CFG_SZAKSZ2021_PD_STABLE_INIT" in hdr.read_text()
+    assert (
+        main(["quantize", str(ROOT / "scenarios/szaksz2021-pd-stable.toml"), "--pos-range", "-1"])
+        == 2
+    )
+    assert "--pos-range" in capsys.readouterr().err

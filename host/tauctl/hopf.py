@@ -244,7 +244,7 @@ def pd_hopf_amplitude(h: PdHopf, kp: float | np.ndarray) -> tuple[np.ndarray, np
     grow = dk * h.re_dl_dkp / -h.delta  # A^2 of Eq. (46) must be positive
     ok = grow > 0
     A1 = np.where(ok, pref * np.sqrt(np.abs(dk)) * math.sqrt(max(rad, 0.0)), 0.0)
-    A2 = al**2 / (al**2 - w**2) * A1
+    A2 = al**2 / (al**2 - w**2) * A1 + 0.0  # + 0.0: no negative zero below the bifurcation
     return A1, A2
 
 

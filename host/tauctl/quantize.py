@@ -710,26 +710,29 @@ def _quantize_gains(
     grid: dict[str, int] = {}
     eff: dict[str, tuple[int, int]] = {}
     if spec.grid == "common":
+        gl = [raw[n] for n in names]
         try:
-            S, ms = align([raw[n] for n in names], _SHIFT_MAX[kind], _MANT_SUM_MAX[kind])
+            if kind == "receptance":
+                # tau_receptance: one shift for both paths, aligned with twice the bound; while
+                # a path's own sum reaches the bound, lower s_max below the shift and realign
+                n = len(names) // 2
+                s_max = _SHIFT_MAX[kind]
+                while True:
+                    S, ms = align(gl, s_max, 2 * _MANT_SUM_MAX[kind])
+                    if all(
+                        sum(abs(m) for m in part) < _MANT_SUM_MAX[kind] for part in (ms[:n], ms[n:])
+                    ):
+                        break
+                    s_max = S - 1
+                    notes.append(f"receptance: a path sum forced the common shift below {S}")
+            else:
+                S, ms = align(gl, _SHIFT_MAX[kind], _MANT_SUM_MAX[kind])
         except QuantizationError as exc:
             idx = getattr(exc, "index", None)
             who = f"gain {names[idx]}" if idx is not None else "gains " + ", ".join(names)
             raise QuantizationError(
                 f"{who}: {exc} (cannot share one fixed-point grid; adjust the full scales)"
             ) from exc
-        if kind == "receptance":
-            n = len(names) // 2
-            for part, sl in (("f", slice(0, n)), ("g", slice(n, None))):
-                if sum(abs(m) for m in ms[sl]) >= _MANT_SUM_MAX[kind]:
-                    # tau_receptance lowers the shared shift until each path fits
-                    while S >= GAIN_ACC_SHIFT_MIN and (
-                        sum(abs(shr_round(m, s - S)) for m, s in [raw[x] for x in names[sl]] if m)
-                        >= _MANT_SUM_MAX[kind]
-                    ):
-                        S -= 1
-                    S, ms = align([raw[x] for x in names], S, _MANT_SUM_MAX[kind] * 2)
-                    notes.append(f"receptance path {part}: common shift lowered to {S}")
         grid["S"] = S
         eff = {n: (m, S) for n, m in zip(names, ms, strict=True)}
     elif spec.grid == "pid":

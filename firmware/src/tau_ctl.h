@@ -30,6 +30,7 @@
 #define TAU_CTL_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "tau/tau_delay.h"
@@ -107,10 +108,8 @@ static inline bool tau_ctl_below(int64_t acc, int64_t t_base, int64_t t_lo)
 static inline int64_t tau_ctl_smlal(int64_t acc, int32_t a, int32_t b)
 {
 #if defined(__thumb2__) || (defined(__ARM_ARCH) && __ARM_ARCH >= 6 && defined(__arm__))
-    uint32_t lo = (uint32_t)(uint64_t)acc;
-    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
-    __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
-    return (int64_t)(((uint64_t)hi << 32) | lo);
+    __asm__("smlal %Q0, %R0, %1, %2" : "+r"(acc) : "r"(a), "r"(b));
+    return acc;
 #else
     return (int64_t)((uint64_t)acc + (uint64_t)((int64_t)a * b));
 #endif
@@ -168,17 +167,69 @@ static inline int32_t tau_ctl_qadd_flag(int32_t a, int32_t b, uint32_t *flag)
 #define TAU_CTL_QADD(a, b, flag) tau_ctl_qadd_flag((a), (b), &(flag))
 #endif
 
+/* Two adjacent 32-bit members f1, f2 (f2 right after f1, 4-aligned; nested designators such as
+ * line.head allowed) of *p into a and b. On Thumb-2 one LDRD addressed from p itself (GCC splits
+ * 64-bit loads early and seldom pairs the halves again; addressing from p avoids materialising
+ * &p->f1). Elsewhere two plain loads: the same values (there a pointer member may be 8 bytes,
+ * so the layout check is made on Thumb-2 only). The asm names all of *p as read, so it is
+ * ordered after every earlier store to *p. */
+#define TAU_CTL_PAIR_CHECK(p, f1, f2)                                                           \
+    ((void)sizeof(char[(offsetof(__typeof__(*(p)), f2) ==                                      \
+                        offsetof(__typeof__(*(p)), f1) + 4u) &&                                \
+                               (offsetof(__typeof__(*(p)), f1) % 4u == 0u) &&                  \
+                               sizeof((p)->f1) == 4u && sizeof((p)->f2) == 4u                  \
+                           ? 1                                                                 \
+                           : -1]))
+#if defined(__GNUC__) && defined(__thumb2__)
+#define TAU_CTL_LDRD(a, b, p, f1, f2)                                                           \
+    do {                                                                                       \
+        TAU_CTL_PAIR_CHECK(p, f1, f2);                                                         \
+        __asm__("ldrd %0, %1, [%2, %3]"                                                        \
+                : "=r"(a), "=r"(b)                                                             \
+                : "r"(p), "i"(offsetof(__typeof__(*(p)), f1)), "m"(*(p)));                     \
+    } while (0)
+/* The 64-bit member f of *p (int64_t or uint64_t) into v, one LDRD straight into a register
+ * pair (GCC otherwise loads the halves separately and moves them into the pair). */
+#define TAU_CTL_LD64(v, p, f)                                                                   \
+    do {                                                                                       \
+        uint32_t ld64lo_, ld64hi_;                                                             \
+        (void)sizeof(char[(sizeof((p)->f) == 8u && offsetof(__typeof__(*(p)), f) % 4u == 0u)  \
+                              ? 1                                                              \
+                              : -1]);                                                          \
+        __asm__("ldrd %0, %1, [%2, %3]"                                                        \
+                : "=r"(ld64lo_), "=r"(ld64hi_)                                                 \
+                : "r"(p), "i"(offsetof(__typeof__(*(p)), f)), "m"(*(p)));                      \
+        (v) = (__typeof__(v))(((uint64_t)ld64hi_ << 32) | ld64lo_);                            \
+    } while (0)
+/* a = arr[i], b = arr[i + 1] for an int32_t array (a constant i): one LDRD. */
+#define TAU_CTL_LDRD_IDX(a, b, arr, i)                                                          \
+    __asm__("ldrd %0, %1, [%2, %3]"                                                            \
+            : "=r"(a), "=r"(b)                                                                 \
+            : "r"(arr), "i"((i) * 4), "m"(*(const int32_t(*)[(i) + 2])(const void *)(arr)))
+#else
+#define TAU_CTL_LDRD_IDX(a, b, arr, i)                                                          \
+    do {                                                                                       \
+        (a) = (arr)[i];                                                                        \
+        (b) = (arr)[(i) + 1];                                                                  \
+    } while (0)
+#define TAU_CTL_LDRD(a, b, p, f1, f2)                                                           \
+    do {                                                                                       \
+        (a) = (p)->f1;                                                                         \
+        (b) = (p)->f2;                                                                         \
+    } while (0)
+#define TAU_CTL_LD64(v, p, f) ((v) = (p)->f)
+#endif
+
 /* tau_delay_step() plus the DELAY_FILL status, with the line's fields held in registers across
  * the buffer store (the header's inline version must reload them because the int32_t store may
  * alias them). Same effect on *d as tau_delay_push() followed by tau_delay_read(). */
 static inline int32_t tau_ctl_delay_step(tau_delay_t *d, int32_t x, uint32_t *st)
 {
-    const tau_delay_t l = *d; /* one LDM for the fields */
-    int32_t *buf = l.buf;
-    uint32_t mask = l.mask;
-    uint32_t n = l.delay;
-    uint32_t cnt = l.count;
-    uint32_t head = (l.head + 1u) & mask;
+    int32_t *buf = d->buf;
+    uint32_t mask = d->mask;
+    uint32_t n = d->delay;
+    uint32_t cnt = d->count;
+    uint32_t head = (d->head + 1u) & mask;
     d->head = head;
     buf[head] = x;
     int32_t y = buf[(head - n) & mask];
@@ -192,5 +243,21 @@ static inline int32_t tau_ctl_delay_step(tau_delay_t *d, int32_t x, uint32_t *st
     }
     return y;
 }
+
+/* y = the push-and-read of line p->line (a tau_delay_t member of *p) for a line that is already
+ * valid (count > delay: then tau_delay_push changes only head and the buffer, and there is no
+ * DELAY_FILL status). Two LDRDs for buf/mask and head/delay, then 7 instructions: the same
+ * effect as tau_delay_step(&p->line, x) on such a line. The callers' gates guarantee validity. */
+#define TAU_CTL_DELAY_STEP_VALID(y, p, line, x)                                                 \
+    do {                                                                                       \
+        int32_t *dbuf_;                                                                        \
+        uint32_t dmask_, dhead_, dn_;                                                          \
+        TAU_CTL_LDRD(dbuf_, dmask_, p, line.buf, line.mask);                                   \
+        TAU_CTL_LDRD(dhead_, dn_, p, line.head, line.delay);                                   \
+        dhead_ = (dhead_ + 1u) & dmask_;                                                       \
+        (p)->line.head = dhead_;                                                               \
+        dbuf_[dhead_] = (x);                                                                   \
+        (y) = dbuf_[(dhead_ - dn_) & dmask_];                                                  \
+    } while (0)
 
 #endif /* TAU_CTL_H */

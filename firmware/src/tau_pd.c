@@ -160,7 +160,17 @@ static int64_t mul_recip(int64_t acc, uint32_t R, unsigned s)
     return (int64_t)((uint64_t)H << k) + (int64_t)lr;
 }
 
-/* Validate cfg and derive the step constants into *c (c untouched on error). */
+/* The fast path of tau_pd_step (an in-range clamp-mode force on a valid line, no status bits)
+ * writes neither the line's fill count nor the status: it runs only while both are settled,
+ * i.e. the line is valid and the last step's status was 0. Otherwise span is 0, the in-range
+ * test fails and slow_step does the whole step, then reopens the gate. */
+static void gate(tau_pd_t *c)
+{
+    c->span = (c->delay.valid && c->status == 0u) ? c->span_run : 0u;
+}
+
+/* Validate cfg and derive the step constants into *c (c untouched on error); c->delay and
+ * c->status must be set. */
 static tau_err_t derive(tau_pd_t *c, const tau_pd_cfg_t *cfg)
 {
     if (cfg->sat != TAU_PD_SAT_CLAMP && cfg->sat != TAU_PD_SAT_TANH) {
@@ -199,11 +209,11 @@ static tau_err_t derive(tau_pd_t *c, const tau_pd_cfg_t *cfg)
     c->m[1] = m[1];
     if (cfg->sat == TAU_PD_SAT_CLAMP) {
         c->acc0 = nw.acc0;
-        c->span = nw.span;
+        c->span_run = nw.span;
         c->t_base = nw.t_base;
     } else { /* tanh: always the slow path, on the plain rounded accumulator */
         c->acc0 = (int64_t)1 << (s - 1u);
-        c->span = 0;
+        c->span_run = 0;
         c->t_base = 0;
     }
     c->t_lo = nw.t_lo;
@@ -214,7 +224,7 @@ static tau_err_t derive(tau_pd_t *c, const tau_pd_cfg_t *cfg)
     c->recip_sh = s + r;
     c->q = cfg->q;
     c->sat = cfg->sat;
-    c->cfg = cfg;
+    gate(c);
     return TAU_OK;
 }
 
@@ -228,11 +238,11 @@ tau_err_t tau_pd_init(tau_pd_t *c, const tau_pd_cfg_t *cfg, int32_t *buf, uint32
     if (err != TAU_OK) {
         return err;
     }
+    tmp.status = 0;
     err = derive(&tmp, cfg);
     if (err != TAU_OK) {
         return err;
     }
-    tmp.status = 0;
     *c = tmp;
     return TAU_OK;
 }
@@ -241,6 +251,7 @@ void tau_pd_reset(tau_pd_t *c)
 {
     tau_delay_reset(&c->delay, 0);
     c->status = 0;
+    gate(c);
 }
 
 tau_err_t tau_pd_set_cfg(tau_pd_t *c, const tau_pd_cfg_t *cfg)
@@ -260,16 +271,21 @@ tau_err_t tau_pd_set_cfg(tau_pd_t *c, const tau_pd_cfg_t *cfg)
     return TAU_OK;
 }
 
-/* A step whose force is not an in-range clamp-mode value: the two clamped sides and the tanh
- * law (tanh mode has span = 0, so it always lands here). Out of line, and reached by a tail
- * call, so that the common path of tau_pd_step stays short. */
+/* Every step the fast path does not take: a clamped force on either side, the tanh law (tanh
+ * mode has span = 0, so it always lands here), and any step while the line fills or after a
+ * step with status bits (the gate, see gate()). Out of line, and reached by a tail call, so
+ * that the common path of tau_pd_step stays short. */
 static __attribute__((noinline)) int32_t slow_step(tau_pd_t *c, int64_t acc)
 {
     int32_t p;
-    uint32_t st;
+    uint32_t st = 0;
     if (c->sat == TAU_PD_SAT_CLAMP) {
-        st = TAU_STATUS_SAT_OUT;
-        p = tau_ctl_below(acc, c->t_base, c->t_lo) ? -c->q : c->q;
+        if (tau_ctl_in_range(acc, c->span_run)) {
+            p = tau_ctl_shift(acc, c->mul, c->sh, c->base);
+        } else {
+            st = TAU_STATUS_SAT_OUT;
+            p = tau_ctl_below(acc, c->t_base, c->t_lo) ? -c->q : c->q;
+        }
     } else {
         int64_t a = mul_recip(acc, c->recip, c->recip_sh);
         st = (a >= ((int64_t)1 << 31) || a <= -((int64_t)1 << 31)) ? TAU_STATUS_SAT_OUT : 0u;
@@ -277,18 +293,29 @@ static __attribute__((noinline)) int32_t slow_step(tau_pd_t *c, int64_t acc)
     }
     int32_t u = tau_ctl_delay_step(&c->delay, p, &st);
     c->status = st;
+    gate(c);
     return u;
 }
 
 tau_q31_t tau_pd_step(tau_pd_t *c, tau_q31_t x, tau_q31_t v)
 {
     /* Exact: |acc| < 1.875·2^62 by the mantissa-sum rule (firmware/src/tau_ctl.h). */
-    int64_t acc = c->acc0 + (int64_t)x * c->m[0] + (int64_t)v * c->m[1];
-    if (!tau_ctl_in_range(acc, c->span)) {
+    int32_t m0, m1;
+    int64_t acc;
+    uint64_t span;
+    TAU_CTL_LD64(acc, c, acc0);
+    TAU_CTL_LDRD(m0, m1, c, m[0], m[1]);
+    acc += (int64_t)x * m0;
+    acc += (int64_t)v * m1;
+    TAU_CTL_LD64(span, c, span);
+    if (!tau_ctl_in_range(acc, span)) {
         return slow_step(c, acc);
     }
-    uint32_t st = 0;
-    int32_t u = tau_ctl_delay_step(&c->delay, tau_ctl_shift(acc, c->mul, c->sh, c->base), &st);
-    c->status = st;
+    /* Gate open: clamp mode, in range, the line valid and the status already 0. */
+    uint32_t mul, sh;
+    TAU_CTL_LDRD(mul, sh, c, mul, sh);
+    int32_t p = tau_ctl_shift(acc, mul, sh, c->base);
+    int32_t u;
+    TAU_CTL_DELAY_STEP_VALID(u, c, delay, p);
     return u;
 }

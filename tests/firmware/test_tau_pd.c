@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
+#include <string.h>
 
 #include <cmocka.h>
 
@@ -385,6 +386,91 @@ static void test_pd_set_cfg_swaps_gains_and_keeps_history(void **state)
     assert_true(c.status & TAU_STATUS_DELAY_FILL);
 }
 
+/* An input that switches between regimes: small, full-scale random, the extremes, a hold. */
+static int32_t regime_input(uint32_t *regime, int32_t last)
+{
+    if ((rng() & 63u) == 0u) {
+        *regime = (uint32_t)(rng() >> 40) % 4u;
+    }
+    switch (*regime) {
+    case 0:
+        return rq31() / 4096;
+    case 1:
+        return rq31();
+    case 2:
+        return (rng() & 1u) ? INT32_MAX : INT32_MIN;
+    default:
+        return last;
+    }
+}
+
+/* Clamp mode against an exact integer model of the sampled law, step by step, output AND status
+ * bits: p = round_half_up((m_p·x + m_d·v) / 2^s) clamped to ±Q (SAT_OUT when clamped), delayed N
+ * steps (DELAY_FILL for the first N), with resets and gain swaps in the run. This pins the
+ * fast/slow split of tau_pd_step: status bits must appear and clear on exactly the right step. */
+static void test_pd_clamp_output_and_status_match_exact_model_step_by_step(void **state)
+{
+    (void)state;
+    static int32_t buf[64];
+    enum { N = 11 };
+    tau_pd_cfg_t cfg[2];
+    memset(cfg, 0, sizeof cfg);
+    cfg[0].kp = gain(858993459, 31); /* 0.4 and -0.2 on one grid, used exactly */
+    cfg[0].kd = gain(-429496730, 31);
+    cfg[0].q = 1 << 29;
+    cfg[0].delay = N;
+    cfg[0].sat = TAU_PD_SAT_CLAMP;
+    cfg[1] = cfg[0];
+    cfg[1].kp = gain(644245094, 31);
+    cfg[1].q = INT32_MAX;
+    tau_pd_t c;
+    assert_int_equal(tau_pd_init(&c, &cfg[0], buf, 16), TAU_OK);
+    int32_t hist_p[N + 1] = {0};
+    uint32_t hist_st[N + 1] = {0};
+    uint32_t since_reset = 0, head = 0, which = 0, rx = 0, rv = 0;
+    int32_t x = 0, v = 0;
+    uint32_t n_sat = 0, n_clear = 0;
+    for (int n = 0; n < 60000; n++) {
+        if (n % 4999 == 4998) {
+            tau_pd_reset(&c);
+            for (int k = 0; k <= N; k++) {
+                hist_p[k] = 0;
+            }
+            since_reset = 0;
+        }
+        if (n % 1733 == 1732) {
+            which ^= 1u;
+            assert_int_equal(tau_pd_set_cfg(&c, &cfg[which]), TAU_OK);
+        }
+        x = regime_input(&rx, x);
+        v = regime_input(&rv, v);
+        const tau_pd_cfg_t *k = &cfg[which];
+        int64_t acc = -(int64_t)k->kp.m * x - (int64_t)k->kd.m * v + ((int64_t)1 << 30);
+        int64_t p = acc >> 31; /* floor: round half up of the exact sum */
+        uint32_t st = 0;
+        if (p > k->q || p < -k->q) {
+            p = (p > 0) ? k->q : -k->q;
+            st = TAU_STATUS_SAT_OUT;
+        }
+        head = (head + 1u) % (N + 1u);
+        hist_p[head] = (int32_t)p;
+        hist_st[head] = st;
+        int32_t want = hist_p[(head + 1u) % (N + 1u)]; /* N steps ago (0 while filling) */
+        since_reset++;
+        if (since_reset <= N) {
+            st |= TAU_STATUS_DELAY_FILL;
+        }
+        int32_t u = tau_pd_step(&c, x, v);
+        assert_int_equal(u, want);
+        assert_int_equal(c.status, st);
+        n_sat += (st & TAU_STATUS_SAT_OUT) != 0u;
+        n_clear += (n > 0 && st == 0u && hist_st[(head + N) % (N + 1u)] != 0u);
+    }
+    print_message("pd exact model: %u clamped steps, %u clears right after a clamp\n", n_sat,
+                  n_clear);
+    assert_true(n_sat > 5000 && n_clear > 500);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -399,6 +485,7 @@ int main(void)
         cmocka_unit_test(test_pd_aligns_gains_of_different_shifts),
         cmocka_unit_test(test_pd_rejects_bad_configs_with_their_error_codes),
         cmocka_unit_test(test_pd_set_cfg_swaps_gains_and_keeps_history),
+        cmocka_unit_test(test_pd_clamp_output_and_status_match_exact_model_step_by_step),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

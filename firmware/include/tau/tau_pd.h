@@ -54,20 +54,22 @@ typedef struct {
     uint8_t sat;    /* TAU_PD_SAT_CLAMP or TAU_PD_SAT_TANH */
 } tau_pd_cfg_t;
 
-/* State. Fields are private (derived from cfg at init/set_cfg); read `status` only. */
+/* State. Fields are private (derived from cfg at init/set_cfg); read `status` only. The step
+ * constants are laid out in pairs for LDRD on the Cortex-M4 (firmware/src/tau_ctl.h). */
 typedef struct {
-    const tau_pd_cfg_t *cfg;
     int64_t acc0;      /* accumulator start: rounding and clamp offset (firmware/src/tau_ctl.h) */
     int32_t m[2];      /* −kp.m, −kd.m at the common shift s */
-    uint64_t span;     /* clamp: in range iff acc − acc0 + rnd < span; 0 in tanh mode */
+    uint64_t span;     /* the gate: span_run while the fast path may run (clamp mode, line
+                          valid, last status 0), else 0 (every step takes the slow path) */
     uint32_t mul;      /* narrowing multiplier */
     uint32_t sh;       /* narrowing shift */
     int32_t base;      /* narrowing offset */
+    tau_q31_t q;       /* Q */
+    uint64_t span_run; /* clamp: in range iff acc < span_run (unsigned); 0 in tanh mode */
     int64_t t_base;    /* slow path: true accumulator = accb + t_base */
     int64_t t_lo;      /* slow path: below −Q iff accumulator < t_lo */
     uint32_t recip;    /* tanh: 2^(31+r)/Q, in [2^31, 2^32) */
     uint32_t recip_sh; /* tanh: s + r */
-    tau_q31_t q;       /* Q */
     uint8_t sat;
     tau_delay_t delay;
     uint32_t status;   /* TAU_STATUS_* of the last step */

@@ -6,8 +6,8 @@ The closed loop of an LTI plant with the PR law (Eq. 4) has the characteristic q
 
 for real polynomials p, q with deg q < deg p. For the flexible-joint arm after feedback
 linearisation (a chain of four integrators, Eq. 41) under u = -kp e1 + kr e1(t - tau) - a1 e3
-- a2 e4, p(s) = s^4 + a2 s^3 + a1 s^2 + kp and q(s) = -1 (Eq. 46); :func:`pr_chain_polynomials` builds
-the same for any chain length.
+- a2 e4, p(s) = s^4 + a2 s^3 + a1 s^2 + kp and q(s) = -1 (Eq. 46);
+:func:`pr_chain_polynomials` builds the same for any chain length.
 
 Proposition 2 (general p, q). Q has a root of multiplicity >= 3 at s = -sigma when
 Q = Q' = Q'' = 0 there. Writing P_k = p^(k)(-sigma), Q_k = q^(k)(-sigma), N = P_1 Q_0 - P_0 Q_1:

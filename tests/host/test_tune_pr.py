@@ -179,3 +179,18 @@ def test_cli_tune_pr_json(capsys):
     )
     assert main(["tune", "pr", "--kp", "nan", "--alpha1", "1", "--alpha2", "1"]) == 2
     assert "kp" in capsys.readouterr().err
+
+
+def test_stability_interval_contains_sigma_regions():
+    # sigma = 0 (plain stability) at kr = 3.5e7: one stable delay interval, containing the
+    # sigma = 2 interval (a sigma-stable loop is stable); edges are roots on the imaginary axis
+    p, q = pr_chain_polynomials(KP, [A1, A2])
+    cr0, iv0 = tau_intervals(p, q, 0.0, 3.5e7, 0.1)
+    _, iv2 = tau_intervals(p, q, 2.0, 3.5e7, 0.1)
+    s0 = [iv for iv in iv0 if iv.count == 0]
+    s2 = [iv for iv in iv2 if iv.count == 0]
+    assert len(s0) == 1 and len(s2) == 1
+    assert s0[0].tau_lo < s2[0].tau_lo < s2[0].tau_hi < s0[0].tau_hi
+    for tau, w in cr0:
+        qp = pr_quasipolynomial(p, q, 3.5e7, tau)
+        assert abs(qp(1j * w)) < 1e-7 * qp.magnitude_scale(np.array([1j * w]))[0]

@@ -48,7 +48,17 @@ uint32_t tau_pr_lines(const tau_pr_cfg_t *cfg)
     return map_lines(cfg, d_line, line_src);
 }
 
-/* Gains, limits and the narrowing constants into *c (c untouched on error). */
+/* The Eq. (42) kernel of tau_pr_step (4 states, no gain on e2, one delayed term on e1) neither
+ * updates the line's fill count nor writes the status: it runs only while the line is valid and
+ * the last status was 0 (the gate); every other step, and every step of another shape, is
+ * step_generic, which reopens the gate. */
+static void gate(tau_pr_t *c)
+{
+    c->gate = (uint8_t)(c->fast && c->status == 0u && c->line[0].valid);
+}
+
+/* Gains, limits and the narrowing constants into *c (c untouched on error); c->line[] and
+ * c->status must be set. */
 static tau_err_t derive(tau_pr_t *c, const tau_pr_cfg_t *cfg)
 {
     tau_err_t err = check_shape(cfg);
@@ -90,7 +100,11 @@ static tau_err_t derive(tau_pr_t *c, const tau_pr_cfg_t *cfg)
     c->base = nw.base;
     c->u_min = cfg->u_min;
     c->u_max = cfg->u_max;
-    c->cfg = cfg;
+    /* The Eq. (42) shape, decided on the gains in use (set_cfg may change k_m[1]). */
+    c->fast = (uint8_t)(cfg->n_states == 4u && cfg->n_delayed == 1u && cfg->d[0].src == 0u &&
+                        c->k_m[1] == 0);
+    c->r0 = c->d_m[0];
+    gate(c);
     return TAU_OK;
 }
 
@@ -121,6 +135,7 @@ tau_err_t tau_pr_init(tau_pr_t *c, const tau_pr_cfg_t *cfg, int32_t *const bufs[
             return err;
         }
     }
+    tmp.status = 0;
     err = derive(&tmp, cfg);
     if (err != TAU_OK) {
         return err;
@@ -128,10 +143,6 @@ tau_err_t tau_pr_init(tau_pr_t *c, const tau_pr_cfg_t *cfg, int32_t *const bufs[
     tmp.n_states = cfg->n_states;
     tmp.n_del = cfg->n_delayed;
     tmp.n_lines = (uint8_t)n_lines;
-    /* The Eq. (42) kernel: 4 states, no gain on the second, one delayed term on the first. */
-    tmp.fast = (cfg->n_states == 4u && cfg->n_delayed == 1u && cfg->d[0].src == 0u &&
-                tmp.k_m[1] == 0);
-    tmp.status = 0;
     *c = tmp;
     return TAU_OK;
 }
@@ -142,6 +153,7 @@ void tau_pr_reset(tau_pr_t *c)
         tau_delay_reset(&c->line[l], 0);
     }
     c->status = 0;
+    gate(c);
 }
 
 tau_err_t tau_pr_set_cfg(tau_pr_t *c, const tau_pr_cfg_t *cfg)
@@ -182,7 +194,8 @@ static inline int32_t narrow(const tau_pr_t *c, int64_t acc, uint32_t *st)
     return clamp_side(c, acc);
 }
 
-/* Every shape: loops over the states, the lines and the delayed terms. */
+/* Every shape and every step the kernel does not take: loops over the states, the lines and
+ * the delayed terms, with the fill bookkeeping; reopens the gate. */
 static __attribute__((noinline)) int32_t step_generic(tau_pr_t *c, const tau_q31_t *x)
 {
     uint32_t st = 0;
@@ -201,24 +214,49 @@ static __attribute__((noinline)) int32_t step_generic(tau_pr_t *c, const tau_q31
     }
     int32_t u = narrow(c, acc, &st);
     c->status = st;
+    gate(c);
     return u;
+}
+
+/* The kernel's output left [u_min, u_max]: clamp, raise SAT_OUT and close the gate (the next
+ * step, generic, writes its own status). */
+static __attribute__((noinline)) int32_t kernel_clamped(tau_pr_t *c, int64_t acc)
+{
+    c->status = TAU_STATUS_SAT_OUT;
+    c->gate = 0;
+    return clamp_side(c, acc);
 }
 
 tau_q31_t tau_pr_step(tau_pr_t *c, const tau_q31_t *x)
 {
-    if (c->fast == 0u) {
+    if (c->gate == 0u) {
         return step_generic(c, x);
     }
-    /* The Eq. (42) shape: states (e1, e2, e3, e4), no gain on e2, one delayed term on e1.
-     * Exact; |acc| < 1.875·2^62 by the mantissa-sum rule. */
-    uint32_t st = 0;
-    int64_t acc = c->acc0 + (int64_t)x[0] * c->k_m[0] + (int64_t)x[2] * c->k_m[2] +
-                  (int64_t)x[3] * c->k_m[3];
-    int32_t e1_del = tau_ctl_delay_step(&c->line[0], x[0], &st);
-    acc += (int64_t)e1_del * c->d_m[0];
-    int32_t u = narrow(c, acc, &st);
-    c->status = st;
-    return u;
+    /* The Eq. (42) kernel, gate open: states (e1, e2, e3, e4), no gain on e2, one delayed term
+     * on e1, the line valid, the status already 0. Exact; |acc| < 1.875·2^62 by the
+     * mantissa-sum rule. Same sum as step_generic (exact integer terms, any order). */
+    int64_t acc;
+    int32_t k0, k2, k3, r0, e1, e2, e3, e4;
+    TAU_CTL_LD64(acc, c, acc0);
+    TAU_CTL_LDRD(r0, k0, c, r0, k_m[0]);
+    TAU_CTL_LDRD(k2, k3, c, k_m[2], k_m[3]);
+    TAU_CTL_LDRD_IDX(e1, e2, x, 0);
+    TAU_CTL_LDRD_IDX(e3, e4, x, 2);
+    (void)e2;
+    acc += (int64_t)e1 * k0;
+    acc += (int64_t)e3 * k2;
+    acc += (int64_t)e4 * k3;
+    int32_t e1_del;
+    TAU_CTL_DELAY_STEP_VALID(e1_del, c, line[0], e1);
+    acc += (int64_t)e1_del * r0;
+    uint64_t span;
+    TAU_CTL_LD64(span, c, span);
+    if (!tau_ctl_in_range(acc, span)) {
+        return kernel_clamped(c, acc);
+    }
+    uint32_t mul, sh;
+    TAU_CTL_LDRD(mul, sh, c, mul, sh);
+    return tau_ctl_shift(acc, mul, sh, c->base);
 }
 
 static tau_err_t neg_gain(tau_gain_t g, tau_gain_t *out)

@@ -312,6 +312,66 @@ static void test_pr_set_cfg_swaps_gains_and_rejects_shape_changes(void **state)
     assert_true(c.status & TAU_STATUS_DELAY_FILL);
 }
 
+/* The Eq. (42) shape runs a straight-line kernel while its gate is open; every other shape runs
+ * the generic loops. The same law written with a fifth, zero-gain state is generic: outputs and
+ * status bits must agree step by step, through clamps, the fill after resets, and gain swaps,
+ * including one that puts a gain on e2 (which leaves the Eq. (42) shape: before the fix the
+ * kernel, chosen once at init, kept ignoring e2). */
+static void test_pr_eq42_kernel_matches_generic_step_by_step(void **state)
+{
+    (void)state;
+    tau_pr_cfg_t a[3];
+    assert_int_equal(tau_pr_cfg_eq42(&a[0], gain(1 << 30, 31), gain(3 << 28, 31),
+                                     gain(-(1 << 29), 31), gain(1 << 28, 31), 23, -(1 << 29),
+                                     (1 << 30)),
+                     TAU_OK);
+    a[1] = a[0];
+    a[1].k[0] = gain(-(3 << 28), 31);
+    a[1].u_min = INT32_MIN;
+    a[2] = a[0];
+    a[2].k[1] = gain(1 << 29, 31); /* a gain on e2: no longer the Eq. (42) shape */
+    tau_pr_cfg_t b[3];
+    for (int i = 0; i < 3; i++) {
+        b[i] = a[i];
+        b[i].n_states = 5;
+        b[i].k[4] = gain(0, 31);
+    }
+    static int32_t buf_a[32], buf_b[32];
+    int32_t *ba[1] = {buf_a}, *bb[1] = {buf_b};
+    uint32_t caps[1] = {32};
+    tau_pr_t ca, cb;
+    assert_int_equal(tau_pr_init(&ca, &a[0], ba, caps), TAU_OK);
+    assert_int_equal(tau_pr_init(&cb, &b[0], bb, caps), TAU_OK);
+    int64_t x[5] = {0};
+    int n_sat = 0, n_e2 = 0;
+    unsigned which = 0;
+    for (int n = 0; n < 40000; n++) {
+        if (n % 3001 == 3000) {
+            tau_pr_reset(&ca);
+            tau_pr_reset(&cb);
+        }
+        if (n % 1201 == 1200) {
+            which = (which + 1u) % 3u;
+            assert_int_equal(tau_pr_set_cfg(&ca, &a[which]), TAU_OK);
+            assert_int_equal(tau_pr_set_cfg(&cb, &b[which]), TAU_OK);
+        }
+        next_states(x, 5, n);
+        int32_t xs[5];
+        for (int i = 0; i < 5; i++) {
+            xs[i] = (int32_t)x[i];
+        }
+        int32_t ua = tau_pr_step(&ca, xs);
+        int32_t ub = tau_pr_step(&cb, xs);
+        assert_int_equal(ua, ub);
+        assert_int_equal(ca.status, cb.status);
+        n_sat += (ca.status & TAU_STATUS_SAT_OUT) != 0u;
+        n_e2 += (which == 2u);
+    }
+    print_message("pr kernel vs generic: 40000 steps equal (%d clamped, %d with a gain on e2)\n",
+                  n_sat, n_e2);
+    assert_true(n_sat > 2000 && n_e2 > 5000);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -322,6 +382,7 @@ int main(void)
         cmocka_unit_test(test_pr_eq42_helper_applies_the_paper_signs),
         cmocka_unit_test(test_pr_rejects_bad_configs_with_their_error_codes),
         cmocka_unit_test(test_pr_set_cfg_swaps_gains_and_rejects_shape_changes),
+        cmocka_unit_test(test_pr_eq42_kernel_matches_generic_step_by_step),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

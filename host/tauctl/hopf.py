@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from .charts import OnBoundary, count_roots_right, pd_quasipolynomial
+from .charts import OnBoundary, _check_pos, _pd_curve_points, count_roots_right, pd_quasipolynomial
 from .errors import ModelError
 
 __all__ = [
@@ -47,23 +47,8 @@ __all__ = [
 ]
 
 
-def _pos(value: object, name: str) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{name}: expected a finite number > 0, got {value!r}") from exc
-    if not math.isfinite(v) or v <= 0:
-        raise ModelError(f"{name}: expected a finite number > 0, got {value!r}")
-    return v
-
-
 def _fac(w: float | np.ndarray, alpha: float, mu: float):
     return 1.0 - mu * alpha**2 / (w**2 - alpha**2)
-
-
-def _kp_kd(w: float | np.ndarray, alpha: float, mu: float):
-    f = _fac(w, alpha, mu)
-    return f * w**2 * np.cos(w), f * w * np.sin(w)  # Eqs. (13), (14)
 
 
 def pd_system_matrices(
@@ -176,24 +161,29 @@ def pd_hopf(alpha: float, mu: float, kd: float, q: float) -> PdHopf:
     ModelError
         Bad parameters, or no such point (the line kd = const misses the stable domain).
     """
-    alpha, mu, kd, q = _pos(alpha, "alpha"), _pos(mu, "mu"), float(kd), _pos(q, "q")
+    alpha, mu, kd, q = (
+        _check_pos(alpha, "alpha"),
+        _check_pos(mu, "mu"),
+        float(kd),
+        _check_pos(q, "q"),
+    )
     if not math.isfinite(kd):
         raise ModelError(f"kd: expected a finite number, got {kd!r}")
     cands = []
     for lo, hi in ((1e-9, alpha * (1 - 1e-12)), (alpha * (1 + 1e-12), 6 * math.pi + 2 * alpha)):
         w = np.linspace(lo, hi, 20001)
-        g = _kp_kd(w, alpha, mu)[1] - kd
+        g = _pd_curve_points(w, alpha, mu)[1] - kd
         for i in np.flatnonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0):
             if abs(g[i]) > 1e3 or abs(g[i + 1]) > 1e3:
                 continue  # the pole at w = alpha
             wc = brentq(
-                lambda x: float(_kp_kd(x, alpha, mu)[1]) - kd,
+                lambda x: float(_pd_curve_points(x, alpha, mu)[1]) - kd,
                 w[i],
                 w[i + 1],
                 xtol=1e-15,
                 rtol=1e-15,
             )
-            kpc = float(_kp_kd(wc, alpha, mu)[0])
+            kpc = float(_pd_curve_points(wc, alpha, mu)[0])
             if kpc > 0:
                 cands.append((kpc, wc))
     cands.sort()
@@ -262,7 +252,7 @@ class PdPhysical:
 
     def __post_init__(self) -> None:
         for name in ("m1", "m2", "k", "tau", "Q"):
-            _pos(getattr(self, name), name)
+            _check_pos(getattr(self, name), name)
         if not math.isfinite(self.Kd):
             raise ModelError(f"Kd: expected a finite number, got {self.Kd!r}")
 

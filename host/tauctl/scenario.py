@@ -247,6 +247,18 @@ class Initial:
 
 
 @dataclass(frozen=True)
+class Verify:
+    """[verify]: what `tauctl verify` must find for this scenario.
+
+    expect = "settle" (stable, settles as the linear model predicts), "limit_cycle" (a stable
+    oscillation whose amplitude the Hopf analysis predicts), "unstable" (the paper's unstable or
+    non-robust design: the loop must not settle) or "stick_slip" (friction-induced oscillation on
+    the unstable side of a Hopf point)."""
+
+    expect: str = "settle"
+
+
+@dataclass(frozen=True)
 class Sim:
     """Simulation length [s], integrator sub-steps per period, divergence bound on |state|."""
 
@@ -285,6 +297,7 @@ class Scenario:
     reference: Reference = field(default_factory=Reference)
     initial: Initial = field(default_factory=Initial)
     sim: Sim = field(default_factory=Sim)
+    verify: Verify = field(default_factory=Verify)
     system: DdeSystem | None = None
     path: str | None = None
 
@@ -735,6 +748,18 @@ def _initial(doc: Mapping, nq: int) -> Initial:
     )
 
 
+VERIFY_EXPECT = ("settle", "limit_cycle", "unstable", "stick_slip")
+
+
+def _verify(doc: Mapping) -> Verify:
+    tab = _table(doc, "verify")
+    _no_extra(tab, "verify", {"expect"}, "verify")
+    expect = _string(tab, "expect", "verify", "settle")
+    if expect not in VERIFY_EXPECT:
+        _raise("verify.expect", "one of " + ", ".join(VERIFY_EXPECT), expect)
+    return Verify(expect=expect)
+
+
 def _sim(doc: Mapping) -> Sim:
     tab = _table(doc, "sim")
     _no_extra(tab, "sim", {"duration", "substeps", "bound"}, "sim")
@@ -780,6 +805,7 @@ _TOP_CLOSED = {
     "reference",
     "initial",
     "sim",
+    "verify",
 }
 _TOP_DDE = {"schema", "name", "description", "provenance", "system"}
 
@@ -821,6 +847,7 @@ def from_dict(doc: Mapping, path: str | None = None) -> Scenario:
         reference=_reference(doc),
         initial=_initial(doc, plant.n_coords),
         sim=_sim(doc),
+        verify=_verify(doc),
         path=path,
     )
 

@@ -891,6 +891,9 @@ def _loop_config(lib: C.CDLL, scn: Scenario, job: _Job, rate: float) -> dict[str
             )
     out = fwc.to_dict()
     out.pop("spectrum", None)
+    # What the firmware really runs, in the form the sampled model takes (tauctl verify).
+    out["physical_gains"] = fwc.physical_gains()
+    out["delay_samples"] = fwc.delay_samples()
     out["board"] = {
         "enc_coord": enc,
         "counts_per_unit": [m.counts_per_unit[0], m.counts_per_unit[1]],

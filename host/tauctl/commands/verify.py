@@ -1,0 +1,115 @@
+"""``tauctl verify SCENARIO… [--json] [--report DIR]``: firmware-in-the-loop verification."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import TauctlError
+
+__all__ = ["add_subparser"]
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="simulate the firmware and compare with the predicted roots and settling times",
+        description=(
+            "For each scenario: continuous and sampled-data spectra, the native firmware closed "
+            "loop in the linear regime and at the scenario's amplitude, identified roots and "
+            "settling times, with pass/fail. Exit status 1 on any failure."
+        ),
+    )
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--report", metavar="DIR", help="write report.md, report.html and plots here")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from .. import scenario as scn
+    from .. import verify as vf
+
+    t0 = time.perf_counter()
+    loaded = [scn.load(path) for path in args.scenarios]  # all-or-nothing validation first
+    verdicts = []
+    for sc in loaded:
+        try:
+            verdicts.append(vf.verify_scenario(sc))
+        except TauctlError as exc:
+            v = vf.ScenarioVerdict(sc.name, "")
+            v.checks.append(vf.Check("verify", False, f"error: {exc}"))
+            verdicts.append(v)
+    wall = time.perf_counter() - t0
+    report_paths = None
+    if args.report:
+        from ..verify_report import write_report
+
+        report_paths = write_report(verdicts, Path(args.report), wall)
+    failed = [v for v in verdicts if not v.passed]
+    if args.json:
+        out = {
+            "passed": not failed,
+            "wall_s": wall,
+            "scenarios": [v.as_dict() for v in verdicts],
+        }
+        if report_paths:
+            out["report"] = {"markdown": str(report_paths[0]), "html": str(report_paths[1])}
+        print(json.dumps(out, indent=2))
+    else:
+        _print_table(verdicts, wall)
+        if report_paths:
+            print(f"report: {report_paths[0]}  {report_paths[1]}")
+    for v in failed:
+        for c in v.failures():
+            print(f"FAIL {v.name}: {c.name}: {c.detail}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _print_table(verdicts, wall: float) -> None:
+    rows = []
+    for v in verdicts:
+        dom = v.sampled[0] if v.sampled else (v.continuous[0] if v.continuous else None)
+        ident = v.identified[0] if v.identified else None
+        ts = "—"
+        if v.settling_sim is not None:
+            ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
+        rows.append(
+            (
+                v.name,
+                "pass" if v.passed else "FAIL",
+                _c(v.continuous[0]) if v.continuous else "—",
+                _c(dom),
+                _c(ident),
+                ts,
+                f"{sum(c.passed for c in v.checks)}/{len(v.checks)}",
+                f"{v.wall_s:.1f}",
+            )
+        )
+    head = (
+        "scenario",
+        "result",
+        "continuous s1",
+        "sampled s1",
+        "identified s1",
+        "Ts sim/pred [s]",
+        "checks",
+        "wall [s]",
+    )
+    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
+    line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
+    print(line)
+    print("  ".join("-" * w for w in widths))
+    for r in rows:
+        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+    n_fail = sum(not v.passed for v in verdicts)
+    print(f"verify: {len(verdicts) - n_fail} passed, {n_fail} failed  ({wall:.1f} s)")
+
+
+def _c(z) -> str:
+    if z is None:
+        return "—"
+    sign = "+" if z.imag >= 0 else "-"
+    return f"{z.real:.4g}{sign}{abs(z.imag):.4g}j"

@@ -1,0 +1,443 @@
+"""Firmware-in-the-loop verification: does the simulated firmware do what the analysis predicts?
+
+For each closed-loop scenario (docs/verification.md has the method and the tolerances):
+
+(a) the continuous closed-loop DDE spectrum (the papers' model, :func:`tauctl.models.closed_loop`);
+(b) the exact sampled-data spectrum at the scenario's rate with the firmware's own quantized gains
+    and integer delays (:func:`tauctl.sampled.sampled_spectrum`);
+(c) the native firmware closed loop (:func:`tauctl.simulate.simulate`), once in the linear regime
+    (ideal sensor, amplitude scaled by ``LINEAR_SCALE``) and once as the scenario states it;
+(d) the dominant roots identified from the linear-regime response by the matrix-pencil method;
+(e) the 2 % settling time (and the 10–90 % rise time of steps) of the scenario run, against the
+    linear model's prediction of the same response.
+
+Pass/fail: identified vs sampled roots within 1 % in real and in imaginary part; sampled vs
+continuous within the bound ``2 |s_eq - s_c| + 0.005 |s_c|`` where s_eq are the roots of the
+continuous loop with the sampling-equivalent delay (computation delay + Ts/2) added, which is how
+far sampling at this rate is expected to move them (Åström & Wittenmark, Computer-Controlled
+Systems, Sec. 7.2: a ZOH acts like a delay of Ts/2 below Nyquist); settling time within 5 % of the
+linear prediction. Scenarios the papers predict to be unstable or to oscillate are checked for
+that instead (their roots still are).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import identify, models, sampled, simulate, spectrum
+from .errors import TauctlError
+from .scenario import Scenario
+
+__all__ = [
+    "Check",
+    "ScenarioVerdict",
+    "verify_scenario",
+    "linear_regime",
+    "ROOT_RTOL",
+    "SETTLING_RTOL",
+    "LINEAR_SCALE",
+]
+
+ROOT_RTOL = 0.01  # identified vs sampled roots, real and imaginary part (issue 6)
+SETTLING_RTOL = 0.05  # settling time vs the linear prediction (issue 6)
+LINEAR_SCALE = 0.01  # amplitude factor of the linear-regime run
+N_ROOTS = 8  # rightmost roots reported
+
+
+@dataclass(frozen=True)
+class Check:
+    """One pass/fail comparison, with the numbers behind it."""
+
+    name: str
+    passed: bool
+    detail: str
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "passed": self.passed, "detail": self.detail}
+
+
+@dataclass
+class ScenarioVerdict:
+    """Everything verify found for one scenario."""
+
+    name: str
+    provenance: str
+    continuous: list[complex] = field(default_factory=list)
+    continuous_mult: list[int] = field(default_factory=list)
+    sampled: list[complex] = field(default_factory=list)
+    equivalent: list[complex] = field(default_factory=list)
+    identified: list[complex] = field(default_factory=list)
+    settling_sim: float | None = None
+    settling_pred: float | None = None
+    rise_sim: float | None = None
+    rise_pred: float | None = None
+    quantization: dict[str, Any] = field(default_factory=dict)
+    checks: list[Check] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    figures: list[tuple[Path, str]] = field(default_factory=list)
+    wall_s: float = 0.0
+    # kept for plots
+    _traces: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    def failures(self) -> list[Check]:
+        return [c for c in self.checks if not c.passed]
+
+    def as_dict(self) -> dict:
+        def roots(v: list[complex]) -> list[dict]:
+            return [{"re": z.real, "im": z.imag} for z in v]
+
+        return {
+            "scenario": self.name,
+            "provenance": self.provenance,
+            "passed": self.passed,
+            "roots": {
+                "continuous": [
+                    dict(r, multiplicity=m)
+                    for r, m in zip(roots(self.continuous), self.continuous_mult, strict=True)
+                ],
+                "sampled": roots(self.sampled),
+                "sampling_equivalent": roots(self.equivalent),
+                "identified": roots(self.identified),
+            },
+            "settling_time": {"simulated": self.settling_sim, "predicted": self.settling_pred},
+            "rise_time": {"simulated": self.rise_sim, "predicted": self.rise_pred},
+            "quantization": self.quantization,
+            "checks": [c.as_dict() for c in self.checks],
+            "notes": self.notes,
+            "wall_s": self.wall_s,
+        }
+
+
+# ----------------------------------------------------------------------------- helpers
+def _output_coord(sc: Scenario) -> int:
+    """Index of the coordinate whose response is judged (the controlled/tracked one)."""
+    model = sc.plant.model
+    p = sc.controller.params
+    if "channel" in p:
+        return int(p["channel"])
+    if model == "two_link_arm" and sc.reference.kind == "none" and sc.initial.q:
+        return int(np.argmax(np.abs(sc.initial.q)))
+    return 0
+
+
+def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
+    """The scenario at small amplitude with an ideal sensor: the regime the linear model covers.
+
+    The reference amplitude and the initial offsets are multiplied by ``scale``; the encoder is
+    ideal and noise is off (quantization of the measurement is a nonlinearity the sampled model
+    does not have). Firmware full scales follow the amplitude, so the relative fixed-point
+    resolution is unchanged.
+    """
+    ref = dataclasses.replace(
+        sc.reference,
+        amplitude=sc.reference.amplitude * scale,
+        velocity=sc.reference.velocity * scale,
+    )
+    ini = dataclasses.replace(
+        sc.initial,
+        q=tuple(x * scale for x in sc.initial.q),
+        qd=tuple(x * scale for x in sc.initial.qd),
+    )
+    sen = dataclasses.replace(sc.sensor, encoder_cpr=0.0, noise_std=0.0)
+    return dataclasses.replace(sc, reference=ref, initial=ini, sensor=sen)
+
+
+def _pairs_within(pred: list[complex], got: list[complex], rtol: float) -> list[tuple]:
+    out = []
+    for p, q in identify.match_roots(pred, got):
+        if q is None:
+            out.append((p, None, False))
+            continue
+        ok = (
+            abs(q.real - p.real) <= rtol * abs(p.real) + 1e-12
+            and abs(q.imag - p.imag)
+            <= rtol * max(abs(p.imag), abs(p) if abs(p.imag) < 1e-9 else 0.0) + 1e-9
+        )
+        out.append((p, q, ok))
+    return out
+
+
+def _fmt(z: complex | None) -> str:
+    if z is None:
+        return "—"
+    sign = "+" if z.imag >= 0 else "−"
+    return f"{z.real:.5g} {sign} {abs(z.imag):.5g}j"
+
+
+def _response_signal(sc: Scenario, res: simulate.SimResult) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) of the judged coordinate: position, or the tracking error for a ramp."""
+    names = simulate.coord_names(sc.plant.model, len(sc.initial.q))
+    c = names[_output_coord(sc)]
+    y = res.col(c)
+    if sc.reference.kind == "ramp":
+        y = y - res.col("ref")
+    return res.t, y
+
+
+def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, int]:
+    """Start, end and stride of the identification window, and the included root count."""
+    ts = sc.loop.period
+    start = sc.reference.t0 if sc.reference.kind != "none" else 0.0
+    if sc.reference.kind == "rest_to_rest":
+        start += sc.reference.duration
+    dom = samp[0].real
+    # Wait for roots decaying more than 4x faster than the dominant one to die out (e^-8 of
+    # their start), then observe the dominant ones until they fall to 1e-7.
+    fast = [z for z in samp if z.real < 4 * dom]
+    wait = 8.0 / abs(fast[0].real) if fast and fast[0].real < 0 else 0.0
+    start += wait + 10 * ts
+    span = 16.0 / abs(dom) if dom < -1e-9 else 20.0
+    end = min(start + span, sc.sim.duration)
+    wmax = max(abs(z.imag) for z in samp[: max(1, len(samp) - len(fast))]) + abs(dom)
+    stride = max(1, int((2 * math.pi / max(wmax, 1e-9)) / (24 * ts)))
+    stride = min(stride, max(1, int((end - start) / ts / 400)))
+    return start, end, stride
+
+
+# ----------------------------------------------------------------------------- main
+def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdict:
+    """Run (a)–(e) for one closed-loop scenario; see the module docstring."""
+    t_wall = time.perf_counter()
+    prov = ""
+    if sc.provenance is not None:
+        prov = f"{sc.provenance.paper}, {sc.provenance.where}".strip(", ")
+    v = ScenarioVerdict(sc.name, prov)
+    if sc.kind != "closed_loop":
+        dde = models.closed_loop(sc)
+        spec = spectrum.rightmost_roots(dde, count=N_ROOTS)
+        v.continuous = [r.value for r in spec.roots]
+        v.continuous_mult = [r.multiplicity for r in spec.roots]
+        v.checks.append(
+            Check(
+                "completeness certificate",
+                bool(spec.certificate.ok),
+                f"argument-principle count {spec.certificate.count} = roots found "
+                f"{spec.certificate.found} right of Re s = {spec.certificate.min_re:.4g}",
+            )
+        )
+        v.notes.append("bare DDE: analysis only (no plant to simulate)")
+        v.wall_s = time.perf_counter() - t_wall
+        return v
+
+    # (c) the scenario run first: it also tells which firmware numbers were used.
+    run = simulate.simulate(sc)
+    fw = run.firmware
+    gains = fw.get("physical_gains")
+    delays = fw.get("delay_samples")
+    v.quantization = {
+        "gains": {
+            k: {
+                "value": g.get("value"),
+                "quantized": g.get("physical_quantized"),
+                "rel_err": g.get("rel_err"),
+            }
+            for k, g in fw.get("gains", {}).items()
+        },
+        "delays": fw.get("delays", {}),
+    }
+
+    # (a) continuous, and the sampling-equivalent continuous loop for the bound
+    spec_c = spectrum.rightmost_roots(models.closed_loop(sc), count=N_ROOTS)
+    v.continuous = [r.value for r in spec_c.roots]
+    v.continuous_mult = [r.multiplicity for r in spec_c.roots]
+    spec_e = spectrum.rightmost_roots(models.closed_loop(sc, sampling_delay=True), count=N_ROOTS)
+    v.equivalent = [r.value for r in spec_e.roots]
+
+    # (b) sampled, with the firmware's gains and delays
+    spec_s = sampled.sampled_spectrum(sc, gains, delays, count=N_ROOTS)
+    v.sampled = [r.value for r in spec_s.roots]
+
+    # sampled vs continuous within the rate-derived bound (cluster means for multiple roots)
+    worst = []
+    for (pc, pe), (_, ps) in zip(
+        identify.match_roots(v.continuous, v.equivalent),
+        identify.match_roots(v.continuous, v.sampled),
+        strict=True,
+    ):
+        if pe is None or ps is None:
+            continue
+        bound = 2 * abs(pe - pc) + 0.005 * abs(pc)
+        worst.append((abs(ps - pc), bound, pc, ps))
+    rightmost = [
+        w
+        for w in worst
+        if w[2].real >= v.continuous[0].real - 1e-9 - 0.5 * abs(v.continuous[0].real)
+    ]
+    ok = all(d <= b for d, b, _, _ in rightmost)
+    detail = "; ".join(
+        f"{_fmt(pc)} -> {_fmt(ps)}: |Δ| {d:.3g} ≤ {b:.3g}" for d, b, pc, ps in rightmost
+    )
+    v.checks.append(Check("sampled vs continuous (rate-derived bound)", ok, detail))
+
+    # (c, d) linear regime: identify the dominant roots
+    lin = linear_regime(sc)
+    lrun = simulate.simulate(lin)
+    if lrun.diverged:
+        v.checks.append(Check("linear-regime run", False, f"simulation {lrun.status}"))
+    else:
+        _identify_and_compare(v, lin, lrun)
+
+    # (e) settling time against the linear prediction of the same response, or the nonlinear
+    # behaviour the paper predicts
+    expect = expect or sc.verify.expect
+    if expect == "settle":
+        _settling(v, sc, run, gains, delays, expect)
+    else:
+        _nonlinear(v, sc, run, expect)
+    v._traces["run"] = run
+    v._traces["lin"] = lrun
+    v.wall_s = time.perf_counter() - t_wall
+    return v
+
+
+def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult) -> None:
+    samp = [z for z in v.sampled]
+    if not samp:
+        return
+    start, end, stride = _identify_window(sc, samp)
+    dom = samp[0].real
+    included = [z for z in samp if z.real >= 4 * dom] if dom < 0 else samp[:2]
+    names = simulate.state_names(sc.plant.model, len(sc.initial.q))
+    t = res.t
+    sel = (t >= start) & (t <= end)
+    if sel.sum() < 50:
+        v.checks.append(Check("identification window", False, f"only {sel.sum()} samples"))
+        return
+    ys = np.column_stack([res.col(n) for n in names])[sel]
+    ts = t[sel]
+    if sc.reference.kind == "ramp":
+        ys = ys - np.outer(res.col("ref")[sel], [1.0 if n == names[0] else 0.0 for n in names])
+    # remove the equilibrium by including a constant (and, for ramps, a linear drift) term
+    order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
+    scale = np.max(np.abs(ys - ys[-1]), axis=0)
+    scale[scale == 0] = 1.0
+    got = identify.dominant_roots(ts, ys / scale, order=order, stride=stride, min_amplitude=1e-6)
+    ident = [r.s for r in got if abs(r.s) > 1e-6 * max(1.0, abs(dom))]
+    v.identified = ident
+    pairs = _pairs_within(included, ident, ROOT_RTOL)
+    ok = all(p[2] for p in pairs)
+    detail = "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
+    v.checks.append(
+        Check(
+            f"identified vs sampled roots (±{ROOT_RTOL:.0%} re and im, linear regime)", ok, detail
+        )
+    )
+
+
+def _settling(v, sc, run, gains, delays, expect) -> None:
+    t, y = _response_signal(sc, run)
+    v._traces["y"] = (t, y)
+    stable_pred = all(z.real < 0 for z in v.sampled)
+    if run.diverged:
+        v.checks.append(
+            Check(
+                "scenario run",
+                not stable_pred,
+                f"simulation {run.status} at t = {run.t_end:.4g} s (sampled loop "
+                f"{'stable' if stable_pred else 'unstable'})",
+            )
+        )
+        return
+    if not stable_pred:
+        v.notes.append("sampled loop unstable: no settling time; see the nonlinear checks")
+        return
+    try:
+        pred = sampled.predict(sc, gains, delays)
+    except (AttributeError, TauctlError) as exc:  # predict() not available for this law
+        v.checks.append(Check("linear prediction", False, f"unavailable: {exc}"))
+        return
+    names = simulate.coord_names(sc.plant.model, len(sc.initial.q))
+    sn = simulate.state_names(sc.plant.model, len(sc.initial.q))
+    c = names[_output_coord(sc)]
+    yp = pred.x[:, sn.index(c)]
+    if sc.reference.kind == "ramp":
+        yp = yp - pred.ref
+    v._traces["pred"] = (pred.t, yp)
+    t0 = sc.reference.t0 if sc.reference.kind != "none" else 0.0
+    kw: dict[str, Any] = {"t0": t0}
+    if sc.reference.kind in ("step", "rest_to_rest"):
+        final = float(pred.ref[-1]) if sc.reference.kind == "step" else float(yp[-1])
+        kw.update(initial=float(yp[np.searchsorted(pred.t, t0)]), final=final)
+    elif sc.reference.kind == "none":
+        kw.update(final=0.0)
+    try:
+        ts_p = identify.settling_time(pred.t, yp, **kw)
+        ts_s = identify.settling_time(t, y, **kw)
+    except TauctlError as exc:
+        v.notes.append(f"settling time not defined: {exc}")
+        return
+    v.settling_pred, v.settling_sim = ts_p, ts_s
+    ok = math.isfinite(ts_p) and abs(ts_s - ts_p) <= SETTLING_RTOL * ts_p
+    v.checks.append(
+        Check(
+            f"settling time (2 % band) within {SETTLING_RTOL:.0%} of the linear prediction",
+            ok,
+            f"simulated {ts_s:.5g} s, predicted {ts_p:.5g} s",
+        )
+    )
+    if sc.reference.kind == "step":
+        v.rise_pred = identify.rise_time(pred.t, yp, initial=kw["initial"], final=kw["final"])
+        v.rise_sim = identify.rise_time(t, y, initial=kw["initial"], final=kw["final"])
+
+
+def _late_amplitude(t: np.ndarray, y: np.ndarray, frac: float = 0.25) -> float:
+    """Half the peak-to-peak of y over the last `frac` of the run."""
+    sel = t >= t[-1] - frac * (t[-1] - t[0])
+    return float(0.5 * (np.max(y[sel]) - np.min(y[sel])))
+
+
+def _nonlinear(v: ScenarioVerdict, sc: Scenario, run: simulate.SimResult, expect: str) -> None:
+    t, y = _response_signal(sc, run)
+    v._traces["y"] = (t, y)
+    unstable_pred = any(z.real > 0 for z in v.sampled)
+    if expect == "limit_cycle":
+        from .hopf import PdPhysical
+
+        p, c = sc.plant.params, sc.controller.params
+        phys = PdPhysical(p["m1"], p["m2"], p["k"], c["tau"], c["kd"], c["Q"])
+        a1_pred = float(phys.amplitude(c["kp"])[0])
+        a1_sim = _late_amplitude(t, y)
+        err = abs(a1_sim - a1_pred) / a1_pred if a1_pred > 0 else math.inf
+        v.checks.append(
+            Check(
+                "limit-cycle amplitude vs Hopf prediction (Szaksz–Stepan Eq. 48), within 2 %",
+                (not run.diverged) and err <= 0.02,
+                f"A1 simulated {a1_sim:.5g} m, predicted {a1_pred:.5g} m ({err:.2%})",
+            )
+        )
+        v._traces["hopf"] = (a1_sim, a1_pred)
+        return
+    if expect in ("unstable", "stick_slip"):
+        # The paper's unstable side: the equilibrium must be unstable in the sampled model and
+        # the simulated response must not settle (it grows, saturates or slips).
+        a_late = _late_amplitude(t, y, 0.2)
+        a_first = float(np.max(np.abs(y[t <= t[0] + 0.2 * (t[-1] - t[0])] - y[-1])))
+        settled = (not run.diverged) and a_late < 0.02 * max(a_first, 1e-30)
+        v.checks.append(
+            Check(
+                f"{expect}: sampled loop has a root with Re s > 0",
+                unstable_pred,
+                f"rightmost sampled root {_fmt(v.sampled[0]) if v.sampled else '—'}",
+            )
+        )
+        v.checks.append(
+            Check(
+                f"{expect}: the firmware loop does not settle",
+                not settled,
+                f"late oscillation amplitude {a_late:.4g} vs early {a_first:.4g}"
+                + (f"; run {run.status}" if run.diverged else ""),
+            )
+        )
+        return
+    raise TauctlError(f"verify.expect: unknown expectation {expect!r}")

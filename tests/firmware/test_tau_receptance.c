@@ -6,6 +6,7 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #include <cmocka.h>
 
@@ -230,6 +231,96 @@ static void test_receptance_rejects_bad_configs_with_their_error_codes(void **st
     assert_true(c.line_f.valid == false && c.line_g.valid == false);
 }
 
+/* One input in one of four regimes (small, full scale, extremes, hold), switching now and then. */
+static int32_t regime_input(uint32_t *regime, int32_t last)
+{
+    if ((rng() & 63u) == 0u) {
+        *regime = (uint32_t)(rng() >> 40) % 4u;
+    }
+    switch (*regime) {
+    case 0:
+        return rq31() / 4096;
+    case 1:
+        return rq31();
+    case 2:
+        return (rng() & 1u) ? INT32_MAX : INT32_MIN;
+    default:
+        return last;
+    }
+}
+
+/* With two coordinates the step runs one of three kernels while its gate is open (chosen by the
+ * common shift and whether a path sum can saturate at all); every other n runs the generic
+ * loops. The same law with a third, zero-gain coordinate is generic: outputs and status bits
+ * must agree step by step, through path saturation, output clamps, fills after resets and gain
+ * swaps, for gains that select each kernel, and with unequal capacities (generic only). */
+static void test_receptance_kernels_match_generic_step_by_step(void **state)
+{
+    (void)state;
+    /* {f0, f1, g0, g1} mantissas and the shift: large path gains (s = 30, paths saturate),
+     * gains summing below one (s = 31), small gains (s = 40: the high-word narrowing) */
+    static const int32_t gm[3][4] = {{1 << 30, -(1 << 29), 3 << 28, 1 << 29},
+                                     {1 << 29, -(1 << 28), 3 << 28, 1 << 28},
+                                     {1 << 30, -(1 << 29), 3 << 28, 1 << 29}};
+    static const int8_t gs[3] = {30, 31, 40};
+    static const uint32_t capg[2] = {32, 64};
+    static int32_t bf2[32], bg2[64], bf3[32], bg3[64];
+    for (int kind = 0; kind < 6; kind++) {
+        int gi = kind % 3;
+        tau_receptance_cfg_t a[2];
+        memset(a, 0, sizeof a);
+        a[0].n = 2;
+        a[0].f[0] = gain(gm[gi][0], gs[gi]);
+        a[0].f[1] = gain(gm[gi][1], gs[gi]);
+        a[0].g[0] = gain(gm[gi][2], gs[gi]);
+        a[0].g[1] = gain(gm[gi][3], gs[gi]);
+        a[0].delay_f = 5;
+        a[0].delay_g = 19;
+        a[0].u_min = -(1 << 30);
+        a[0].u_max = 3 << 28;
+        a[1] = a[0];
+        a[1].f[0] = gain(gm[gi][0] / 2, gs[gi]);
+        a[1].u_min = INT32_MIN;
+        a[1].u_max = INT32_MAX;
+        tau_receptance_cfg_t b[2] = {a[0], a[1]};
+        b[0].n = b[1].n = 3;
+        uint32_t cg = capg[kind / 3];
+        tau_receptance_t c2, c3;
+        assert_int_equal(tau_receptance_init(&c2, &a[0], bf2, 32, bg2, cg), TAU_OK);
+        assert_int_equal(tau_receptance_init(&c3, &b[0], bf3, 32, bg3, cg), TAU_OK);
+        uint32_t rg[7] = {0};
+        int32_t in[7] = {0};
+        int n_sat = 0, n_path = 0;
+        unsigned which = 0;
+        for (int n = 0; n < 20000; n++) {
+            if (n % 2999 == 2998) {
+                tau_receptance_reset(&c2);
+                tau_receptance_reset(&c3);
+            }
+            if (n % 1301 == 1300) {
+                which ^= 1u;
+                assert_int_equal(tau_receptance_set_cfg(&c2, &a[which]), TAU_OK);
+                assert_int_equal(tau_receptance_set_cfg(&c3, &b[which]), TAU_OK);
+            }
+            for (int i = 0; i < 7; i++) {
+                in[i] = regime_input(&rg[i], in[i]);
+            }
+            int32_t q[3] = {in[0], in[1], in[6]}, qd[3] = {in[2], in[3], in[5]};
+            int32_t u2 = tau_receptance_step(&c2, q, qd, in[4]);
+            int32_t u3 = tau_receptance_step(&c3, q, qd, in[4]);
+            assert_int_equal(u2, u3);
+            assert_int_equal(c2.status, c3.status);
+            n_sat += (c2.status & TAU_STATUS_SAT_OUT) != 0u;
+            n_path += (c2.status & TAU_STATUS_SAT_ACC) != 0u;
+        }
+        print_message("receptance kernel %d vs generic: 20000 steps equal (%d clamped, %d path "
+                      "saturated)\n",
+                      kind, n_sat, n_path);
+        assert_true(n_sat > 1000);
+        assert_true(gi == 0 ? n_path > 1000 : n_path == 0);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -237,6 +328,7 @@ int main(void)
         cmocka_unit_test(test_receptance_eight_coords_and_path_saturation),
         cmocka_unit_test(test_receptance_one_coord_is_delayed_pd),
         cmocka_unit_test(test_receptance_rejects_bad_configs_with_their_error_codes),
+        cmocka_unit_test(test_receptance_kernels_match_generic_step_by_step),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

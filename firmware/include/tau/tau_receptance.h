@@ -43,18 +43,26 @@ typedef struct {
     tau_q31_t u_min, u_max;                  /* output clamp, u_min <= u_max */
 } tau_receptance_cfg_t;
 
-/* State. Fields are private; read `status` only. */
-typedef struct {
-    const tau_receptance_cfg_t *cfg;
+/* State. Fields are private; read `status` only. The two-coordinate kernel's constants come
+ * first, in LDRD pairs for the Cortex-M4 (firmware/src/tau_ctl.h). */
+typedef struct tau_receptance_state {
+    /* the step the next call runs (a kernel while its gate is open, else the generic step) */
+    int32_t (*step)(struct tau_receptance_state *c, const int32_t *q, const int32_t *qd,
+                    int32_t u_ff);
     int64_t acc0;    /* path accumulator start (rounding and Q31-saturation offset) */
     uint64_t span;   /* path sum in the Q31 range iff acc < span (unsigned) */
-    int64_t t_base, t_lo;
     uint32_t mul, sh;
     int32_t base;
+    uint32_t tsh;    /* path sums in Q31 iff (acc >> 32) >> tsh == 0 for both (see the .c) */
     uint8_t n;
+    uint8_t nosat;   /* 1: no input can saturate a path sum (see the .c) */
+    tau_q31_t u_min;
+    uint32_t u_range; /* u_max − u_min */
     int32_t mf[TAU_RECEPTANCE_MAX_COORDS];
     int32_t mg[TAU_RECEPTANCE_MAX_COORDS];
-    tau_q31_t u_min, u_max;
+    int64_t t_base, t_lo;
+    int64_t acc_g;   /* the g path sum handed to the generic step */
+    tau_q31_t u_max;
     tau_delay_t line_f, line_g;
     uint32_t status;
 } tau_receptance_t;

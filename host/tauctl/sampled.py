@@ -54,7 +54,19 @@ from .models import LinearPlant, fblin_coordinates, linear_plant
 from .scenario import Scenario
 from .spectrum import Root, _single_thread_blas
 
-__all__ = ["SampledLoop", "SampledSpectrum", "sampled_loop", "sampled_spectrum", "integer_delay"]
+__all__ = [
+    "SampledLoop",
+    "SampledSpectrum",
+    "Prediction",
+    "sampled_loop",
+    "sampled_spectrum",
+    "integer_delay",
+    "predict",
+    "reference",
+    "firmware_values",
+    "setpoint_map",
+    "linear_settling",
+]
 
 _EPS = np.finfo(float).eps
 
@@ -82,6 +94,24 @@ class SampledLoop:
         Integer delays used [samples].
     gains : dict
         Gain values used (physical units).
+    Gamma : ndarray (m, 5)
+        Reference input, X_{k+1} = Phi X_k + Gamma rho_k + c, with rho_k = (r, r', r'', r''',
+        r'''') at t_k exactly as sim_reference_eval gives it to the simulator's board side,
+        which turns it into the firmware setpoint s_k = setpoint @ rho_k.
+    c : ndarray (m,)
+        Constant input: 0 except for a plant linearised about a moving operating point (the
+        motion stage sliding at the ramp velocity V: x' = A x + B u + e with the constant
+        e = x*' - A x* - B u* of the steady slide x* = (V t, V, z_s), u* = g(V) + sigma2 V).
+        X holds absolute values either way.
+    Cu, Du : ndarray (m,), (5,)
+        The command computed at tick k: u_k = Cu . X_k + Du . rho_k.
+    x0 : ndarray (m,)
+        X_0 as the simulator and the firmware start (see :func:`predict`).
+    setpoint : ndarray (5, 5)
+        s_k = setpoint @ rho_k, the setpoint in physical units (tau_loop.h: PD/PID (r, r'),
+        PR/receptance the reference state (pos0*, vel0*, pos1*, vel1*), FBLIN z* and h*'''').
+    blocks : dict
+        name -> (offset, length) of each block of X.
     """
 
     Phi: np.ndarray
@@ -90,6 +120,13 @@ class SampledLoop:
     n_plant: int
     delays: dict = field(default_factory=dict)
     gains: dict = field(default_factory=dict)
+    Gamma: np.ndarray | None = None
+    c: np.ndarray | None = None
+    Cu: np.ndarray | None = None
+    Du: np.ndarray | None = None
+    x0: np.ndarray | None = None
+    setpoint: np.ndarray | None = None
+    blocks: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -243,17 +280,20 @@ def sampled_loop(
     if diff:
         st.block("qprev", nq, [f"q{i}[k-1]" for i in range(nq)])
         st.block("vfilt", nq, [f"v{i}[k-1]" for i in range(nq)])
+    smap = setpoint_map(sc, plant)
     law = _law(kind, g, nd, plant, ts_, gains, st)
+    e_aff = _affine_term(sc, plant)
 
     # ---- plant propagation pieces over one period: input switches at tha*Ts, the next sample
-    # is taken at (1 - phs)*Ts into the period.
+    # is taken at (1 - phs)*Ts into the period. Inputs: u and the constant 1 (affine term).
     cuts = sorted({0.0, tha, (1.0 - phs) if phs > 0 else 1.0, 1.0})
     pieces = [(a, b) for a, b in zip(cuts, cuts[1:], strict=False) if b > a]
-    prop = [(a, b) + _zoh(plant.A, plant.B, (b - a) * ts_) for a, b in pieces]
+    b_aug = np.hstack([plant.B, e_aff[:, None]])
+    prop = [(a, b) + _zoh(plant.A, b_aug, (b - a) * ts_) for a, b in pieces]
     ycap = np.vstack([plant.Cq, plant.Cv])
     wlen = 2 * nq
 
-    def step(xv: np.ndarray) -> np.ndarray:
+    def step(xv: np.ndarray, rho: np.ndarray, one: float) -> tuple[np.ndarray, float]:
         out = np.zeros_like(xv)
         x = st.get(xv, "x")
         w = st.get(xv, "w").reshape(nw, wlen) if nw else np.zeros((0, wlen))
@@ -272,7 +312,7 @@ def sampled_loop(
             st.put(out, "vfilt", v)
         else:
             v = meas[nq:]
-        u = law(xv, out, q, v)
+        u = law(xv, out, q, v, smap @ rho)
         # inputs during [t_k, t_{k+1}): u_{k-l-1} before theta Ts, u_{k-l} after
         hist = np.concatenate([[u], ub])  # u_k, u_{k-1}, ...
         u_after = hist[la]
@@ -281,7 +321,7 @@ def sampled_loop(
         wnext = None
         for a, b, phi, gam in prop:
             uin = u_before if a < tha else u_after
-            xc = phi @ xc + gam[:, 0] * uin
+            xc = phi @ xc + gam[:, 0] * uin + gam[:, 1] * one
             if phs > 0 and abs(b - (1.0 - phs)) < 1e-15:
                 wnext = ycap @ xc
         st.put(out, "x", xc)
@@ -290,16 +330,94 @@ def sampled_loop(
             st.put(out, "w", np.vstack([head[None, :], w[:-1]]).reshape(-1))
         if nu:
             st.put(out, "u", hist[:nu])
-        return out
+        return out, float(u)
 
     m = st.size
     phi_mat = np.zeros((m, m))
+    gam_mat = np.zeros((m, 5))
+    cu = np.zeros(m)
+    du = np.zeros(5)
     eye = np.eye(m)
+    zr, zx = np.zeros(5), np.zeros(m)
     for j in range(m):
-        phi_mat[:, j] = step(eye[:, j])
+        phi_mat[:, j], cu[j] = step(eye[:, j], zr, 0.0)
+    for i in range(5):
+        gam_mat[:, i], du[i] = step(zx, np.eye(5)[i], 0.0)
+    c_vec, _ = step(zx, zr, 1.0)
+    x0 = _initial_state(sc, plant, st)
     used_gains = {k: v for k, v in g.items() if k not in ("channel", "saturation", "anti_windup")}
     used_gains["velocity_beta"] = vbeta
-    return SampledLoop(phi_mat, ts_, tuple(st.labels), n, nd, used_gains)
+    return SampledLoop(
+        phi_mat,
+        ts_,
+        tuple(st.labels),
+        n,
+        nd,
+        used_gains,
+        Gamma=gam_mat,
+        c=c_vec,
+        Cu=cu,
+        Du=du,
+        x0=x0,
+        setpoint=smap,
+        blocks=dict(st.blocks),
+    )
+
+
+_TRACKS_BOTH = ("two_mass", "two_link_arm")  # both coordinates follow r (simulate._loop_config)
+
+
+def setpoint_map(sc: Scenario, plant: LinearPlant) -> np.ndarray:
+    """S (5 x 5): the firmware setpoint s = S rho in physical units, as the simulator's board side
+    fills it from rho = (r, r', r'', r''', r'''') (simulate._loop_config, tausim_fw.c)."""
+    kind = sc.controller.kind
+    s = np.zeros((5, 5))
+    if kind in ("pd", "pid_tdf"):
+        s[0, 0] = s[1, 1] = 1.0
+    elif kind in ("pr", "receptance"):
+        s[0, 0] = s[1, 1] = 1.0
+        if plant.model in _TRACKS_BOTH:
+            s[2, 0] = s[3, 1] = 1.0
+    elif kind in ("fblin_pr", "fblin_fs"):
+        s = np.eye(5)
+    return s
+
+
+def _affine_term(sc: Scenario, plant: LinearPlant) -> np.ndarray:
+    """e of x' = A x + B u + e: the constant that makes the linearisation about a moving
+    operating point exact at it (motion stage at steady sliding V > 0: x* = (V t, V, z_s),
+    u* = g + sigma2 V, e = x*' - A x* - B u*); 0 otherwise."""
+    e = np.zeros(plant.n)
+    op = plant.operating_point
+    if plant.model == "motion_stage" and op.get("V", 0.0) > 0.0:
+        v = op["V"]
+        xs = np.array([0.0, v, op["z_s"]])
+        us = op["g"] + sc.plant.params["sigma2"] * v
+        e = np.array([v, 0.0, 0.0]) - plant.A @ xs - plant.B[:, 0] * us
+    return e
+
+
+def _initial_state(sc: Scenario, plant: LinearPlant, st: _State) -> np.ndarray:
+    """X_0 as sim_runner.c and the firmware start (see :func:`predict`)."""
+    nq = plant.nq
+    q0 = np.zeros(nq)
+    qd0 = np.zeros(nq)
+    q0[: len(sc.initial.q)] = sc.initial.q
+    qd0[: len(sc.initial.qd)] = sc.initial.qd
+    x0 = np.zeros(st.size)
+    xp = plant.Cq.T @ q0 + plant.Cv.T @ qd0  # other states (the bristle z) start at 0
+    st.put(x0, "x", xp)
+    y0 = np.concatenate([q0, qd0])
+    if "w" in st.blocks:  # the sensed history before t = 0 is the initial state
+        nwb = st.blocks["w"][1] // (2 * nq)
+        st.put(x0, "w", np.tile(y0, nwb))
+    # commands not issued yet: 0 (the actuator holds 0 until the first command takes effect)
+    if "qprev" in st.blocks:  # tau_vel primes on its first count: rate 0 at k = 0
+        st.put(x0, "qprev", q0)
+    if "yprev" in st.blocks:  # tau_pid_tdf's first step after reset has d = 0
+        st.put(x0, "yprev", q0[sc.controller["channel"] : sc.controller["channel"] + 1])
+    # delay lines (pre-fill 0: tau_*_reset), integrator, derivative filter, v filter: 0
+    return x0
 
 
 def _split(x: float) -> tuple[int, float]:
@@ -326,16 +444,26 @@ def _delayed(st: _State, xv, out, name: str, length: int, value: float) -> float
 
 
 def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Mapping, st: _State):
-    """Register the controller's blocks and return u = law(xv, out, q, v)."""
+    """Register the controller's blocks and return u = law(xv, out, q, v, s) (s: the firmware
+    setpoint in physical units, tau_loop.h)."""
     pq, pv = plant.Cq.T, plant.Cv.T  # measured state estimate x^ = Pq q + Pv v
+    nq = plant.nq
+
+    def ref_coords(s):
+        """The reference state (pos0*, vel0*, pos1*, vel1*) as per-coordinate (q*, q'*)."""
+        rq, rv = np.zeros(nq), np.zeros(nq)
+        rq[0], rv[0] = s[0], s[1]
+        if nq > 1:
+            rq[1], rv[1] = s[2], s[3]
+        return rq, rv
 
     if kind == "pd":
         nn = nd["tau"]
         _line(st, "p", nn)
         c = g["channel"]
 
-        def pd(xv, out, q, v):
-            p = -g["kp"] * q[c] - g["kd"] * v[c]
+        def pd(xv, out, q, v, s):
+            p = -g["kp"] * (q[c] - s[0]) - g["kd"] * (v[c] - s[1])
             return _delayed(st, xv, out, "p", nn, p)
 
         return pd
@@ -345,12 +473,13 @@ def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Ma
         nn = nd.get("tau", 0)
         _line(st, "z1", nn if kind != "fblin_fs" else 0)
 
-        def pr(xv, out, q, v):
+        def pr(xv, out, q, v, s):
             xh = pq @ q + pv @ v
-            if kind == "pr":
-                z = xh
-            else:
-                z = t @ xh
+            if kind == "pr":  # error x - x* on the reference state
+                rq, rv = ref_coords(s)
+                z = xh - (pq @ rq + pv @ rv)
+            else:  # e_z = z - z*
+                z = t @ xh - s[:4]
             if kind == "fblin_fs":
                 law = -float(np.dot(np.asarray(g["beta"], float), z))
             else:
@@ -358,7 +487,7 @@ def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Ma
                 law = -g["kp"] * z[0] + g["kr"] * old - g["alpha1"] * z[2] - g["alpha2"] * z[3]
             if kind == "pr":
                 return law
-            return (law - float(lvec @ xh)) / bf
+            return (law + s[4] - float(lvec @ xh)) / bf  # Eq. 40 with the feed-forward h*(4)
 
         if kind == "pr" and plant.n < 4:
             raise ModelError("controller.kind: pr needs a plant with at least 4 states")
@@ -378,9 +507,9 @@ def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Ma
             dbeta = 1.0
         kd_s, ki_s = g["kd"] / ts_, g["ki"] * ts_
 
-        def pid(xv, out, q, v):
+        def pid(xv, out, q, v, s):
             y = q[c]
-            a = y  # alpha = y - r, r = 0 in the linear analysis
+            a = y - s[0]  # alpha = y - r; the derivative acts on the measurement
             d = y - st.get(xv, "yprev")[0]
             df = st.get(xv, "df")[0] + dbeta * (d - st.get(xv, "df")[0])
             integ = st.get(xv, "I")[0]
@@ -399,14 +528,15 @@ def _law(kind: str, g: dict, nd: dict, plant: LinearPlant, ts_: float, gains: Ma
         _line(st, "fv", nf if np.any(f) else 0)
         _line(st, "gq", ng if np.any(gg) else 0)
 
-        def rec(xv, out, q, v):
-            a = _delayed(st, xv, out, "fv", nf if np.any(f) else 0, float(f @ v))
-            b = _delayed(st, xv, out, "gq", ng if np.any(gg) else 0, float(gg @ q))
+        def rec(xv, out, q, v, s):
+            rq, rv = ref_coords(s)
+            a = _delayed(st, xv, out, "fv", nf if np.any(f) else 0, float(f @ (v - rv)))
+            b = _delayed(st, xv, out, "gq", ng if np.any(gg) else 0, float(gg @ (q - rq)))
             return a + b
 
         return rec
     if kind == "none":
-        return lambda xv, out, q, v: 0.0
+        return lambda xv, out, q, v, s: 0.0
     raise ScenarioError("controller.kind", "a known controller", kind)  # pragma: no cover
 
 
@@ -585,3 +715,221 @@ def _group(z: np.ndarray, bnd: np.ndarray) -> list[list[int]]:
     for i in range(n):
         out.setdefault(find(i), []).append(i)
     return list(out.values())
+
+
+# ----------------------------------------------------------------------------- time response
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """The sampled linear model's time response at the control ticks t_k = k Ts.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        t_k [s] (k = 0 .. N-1, N = round(duration rate), as sim_run_periods).
+    x : ndarray (N, n_plant)
+        Plant state at t_k, in the order and units of :class:`tauctl.simulate.SimResult`'s state
+        columns (``labels`` names them).
+    u : ndarray (N,)
+        The command computed at tick k (the ``u_cmd`` column) [N, N m or V].
+    ref : ndarray (N,)
+        r(t_k) (the ``ref`` column).
+    labels : tuple of str
+        Plant state names (tauctl.models.linear_plant).
+    loop : SampledLoop
+        The one-period map that produced it.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    ref: np.ndarray
+    labels: tuple[str, ...]
+    loop: SampledLoop
+
+
+def _smooth9(u: float) -> list[float]:
+    """sim_reference.c smooth9: s(u) = u^5 (126 - 420u + 540u^2 - 315u^3 + 70u^4), derivatives."""
+    if u <= 0.0:
+        return [0.0] * 5
+    if u >= 1.0:
+        return [1.0, 0.0, 0.0, 0.0, 0.0]
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u3 * u
+    return [
+        u4 * u * (126.0 + u * (-420.0 + u * (540.0 + u * (-315.0 + 70.0 * u)))),
+        u4 * (630.0 + u * (-2520.0 + u * (3780.0 + u * (-2520.0 + 630.0 * u)))),
+        u3 * (2520.0 + u * (-12600.0 + u * (22680.0 + u * (-17640.0 + 5040.0 * u)))),
+        u2 * (7560.0 + u * (-50400.0 + u * (113400.0 + u * (-105840.0 + 35280.0 * u)))),
+        u * (15120.0 + u * (-151200.0 + u * (453600.0 + u * (-529200.0 + 211680.0 * u)))),
+    ]
+
+
+def reference(sc: Scenario, t: float) -> np.ndarray:
+    """rho(t) = (r, r', r'', r''', r'''') of the scenario's [reference], operation for operation
+    as sim_reference_eval (sim/sim_reference.c) computes it."""
+    ref = sc.reference
+    r = [0.0] * 5
+    a = ref.amplitude
+    tt = t - ref.t0
+    if ref.kind == "step":
+        r[0] = a if tt >= 0.0 else 0.0
+    elif ref.kind == "square":
+        if tt >= 0.0 and ref.period > 0.0:
+            ph = math.fmod(tt, ref.period)
+            r[0] = a if ph < 0.5 * ref.period else 0.0
+    elif ref.kind == "rest_to_rest":
+        tr = ref.duration
+        if not tr > 0.0:
+            r[0] = a if tt >= 0.0 else 0.0
+        else:
+            s = _smooth9(tt / tr)
+            if ref.hold > 0.0:
+                sr = _smooth9((tt - tr - ref.hold) / tr)
+                s = [x - y for x, y in zip(s, sr, strict=True)]
+            scale = a
+            for i in range(5):
+                r[i] = scale * s[i]
+                scale /= tr
+    elif ref.kind == "ramp":
+        if tt >= 0.0:
+            r[0] = ref.velocity * tt
+            r[1] = ref.velocity
+    return np.array(r)
+
+
+def firmware_values(fw: Mapping[str, object]) -> tuple[dict, dict[str, int]]:
+    """(gains, delays) for :func:`sampled_loop` / :func:`predict` from a firmware dict (the
+    ``firmware`` of a :class:`tauctl.simulate.SimResult`, or ``FirmwareConfig.to_dict()``): the
+    quantized gains in physical units (vectors rebuilt), velocity_beta / d_beta, and the integer
+    delays the firmware runs (as FirmwareConfig.physical_gains / delay_samples)."""
+    gains: dict[str, object] = {}
+    vec: dict[str, dict[int, float]] = {}
+    for name, gd in dict(fw.get("gains", {})).items():
+        val = float(gd["physical_quantized"])
+        if "[" in name:
+            base, idx = name[:-1].split("[")
+            vec.setdefault(base, {})[int(idx)] = val
+        else:
+            gains[name] = val
+    for base, d in vec.items():
+        gains[base] = [d[i] for i in range(len(d))]
+    opts = dict(fw.get("options", {}))
+    for key in ("velocity_beta", "d_beta"):
+        if key in opts:
+            gains[key] = float(opts[key])
+    delays = {k: int(d["samples"]) for k, d in dict(fw.get("delays", {})).items()}
+    return gains, delays
+
+
+def predict(
+    sc: Scenario,
+    gains: Mapping[str, object] | None = None,
+    delays: Mapping[str, int] | None = None,
+    duration: float | None = None,
+) -> Prediction:
+    """Propagate the sampled linear loop X_{k+1} = Phi X_k + Gamma rho_k + c over the scenario.
+
+    The linear prediction of :func:`tauctl.simulate.simulate`: same ticks t_k = k / rate,
+    N = round(duration rate) rows, the reference rho_k as sim_reference_eval gives it (step,
+    square, ramp, rest_to_rest with its derivatives: the fblin feed-forward h*''''), and X_0 as the
+    simulator and the firmware start:
+
+    - the plant state from [initial] (q, q'; other states such as the LuGre bristle z are 0);
+    - the sensed history before t = 0 equal to the initial coordinates (sim_runner.c pre-fills
+      it: a constant past);
+    - the commands in flight (computation delay, actuation delay) 0: the actuator holds 0 until
+      the first command takes effect;
+    - every controller delay line pre-filled with 0 (tau_delay_reset(…, 0) in tau_*_reset, which
+      tau_loop runs when it enables the loop at the first tick), the PID integrator and
+      derivative filter 0;
+    - the velocity estimator primed as tau_vel's first step (previous sample = the first sample,
+      filter 0: rate 0 at k = 0) and tau_pid_tdf's first step (d = 0).
+
+    Parameters
+    ----------
+    sc : Scenario
+    gains, delays : mapping, optional
+        As :func:`sampled_loop` (default the scenario's physical gains and ceil(tau rate)
+        delays). To predict what the firmware runs, pass :func:`firmware_values` of the
+        simulation's firmware dict (the simulator rounds delays to nearest).
+    duration : float, optional
+        Override of [sim] duration [s].
+    """
+    import scipy.sparse
+
+    loop = sampled_loop(sc, gains, delays)
+    rate = sc.loop.rate
+    ts_ = 1.0 / rate
+    dur = float(sc.sim.duration if duration is None else duration)
+    nper = int(np.floor(dur * rate + 0.5))  # llround for positive values
+    if nper < 1:
+        raise ScenarioError("sim.duration", "a duration of at least one loop period", dur)
+    phi = scipy.sparse.csr_matrix(loop.Phi)
+    rho = np.array([reference(sc, float(k) * ts_) for k in range(nper)])
+    drive = rho @ loop.Gamma.T + loop.c  # (N, m)
+    np_ = loop.n_plant
+    xs = np.empty((nper, np_))
+    uu = np.empty(nper)
+    cu = loop.Cu
+    xk = loop.x0.copy()
+    for k in range(nper):
+        xs[k] = xk[:np_]
+        uu[k] = cu @ xk
+        xk = phi @ xk + drive[k]
+    uu += rho @ loop.Du
+    t = np.arange(nper) * ts_
+    plant = linear_plant(sc)
+    return Prediction(t, xs, uu, rho[:, 0].copy(), tuple(plant.state_labels), loop)
+
+
+def linear_settling(
+    sc: Scenario,
+    gains: Mapping[str, object] | None = None,
+    delays: Mapping[str, int] | None = None,
+    duration: float | None = None,
+    *,
+    band: float = 0.02,
+    coordinate: int = 0,
+) -> dict:
+    """Settling and rise time of the predicted response of coordinate q_coordinate.
+
+    After the last change of the reference (or from t = 0 for a free response), the response
+    settles when it stays within ``band`` x the size of its excursion of the final value
+    (the value at the end of the prediction); rise time 10 % -> 90 % of the move. Returns
+    ``{"t_settle", "t_rise", "final", "excursion", "t_start"}`` (times after t_start [s];
+    None when not reached).
+    """
+    pr = predict(sc, gains, delays, duration)
+    plant = linear_plant(sc)
+    y = pr.x @ plant.Cq[coordinate]
+    ref = pr.ref
+    changes = np.flatnonzero(np.abs(np.diff(ref)) > 0)
+    i0 = int(changes[-1]) + 1 if changes.size and sc.reference.kind != "ramp" else 0
+    final = float(y[-1])
+    seg = y[i0:]
+    start = float(y[i0 - 1]) if i0 > 0 else float(y[0])
+    exc = float(np.max(np.abs(seg - final)))
+    out: dict[str, object] = {
+        "t_start": float(pr.t[i0]),
+        "final": final,
+        "excursion": exc,
+        "t_settle": None,
+        "t_rise": None,
+    }
+    if exc == 0.0:
+        out["t_settle"] = 0.0
+        return out
+    outside = np.flatnonzero(np.abs(seg - final) > band * exc)
+    if outside.size == 0:
+        out["t_settle"] = 0.0
+    elif outside[-1] + 1 < seg.size:
+        out["t_settle"] = float(pr.t[i0 + outside[-1] + 1] - pr.t[i0])
+    move = final - start
+    if move != 0.0:
+        frac = (seg - start) / move
+        a = np.flatnonzero(frac >= 0.1)
+        b = np.flatnonzero(frac >= 0.9)
+        if a.size and b.size:
+            out["t_rise"] = float(pr.t[i0 + b[0]] - pr.t[i0 + a[0]])
+    return out

@@ -138,6 +138,98 @@ def test_pid_tdf_ramp_reaches_the_predicted_slide():
     assert np.abs(pr.x[:, 1] - xs[:, 1]).max() > 0.5 * sc.reference.velocity
 
 
+# ----------------------------------------------------------------------------- pr, fblin
+def _pr_copy():
+    """A plain PR (ochoa-ortega-2019 Eq. 42 on the measured state) on the flexible joint, with
+    gains for which the sampled loop is stable (rightmost -1.56 +- 44.8j 1/s): no shipped
+    scenario uses kind = "pr" (the Sec. 6 designs are fblin_pr)."""
+    sc = _load("ochoa2019-pr-sigma-star")
+    params = {**sc.controller.params, "kp": 3.0, "kr": 1.0, "alpha1": 0.0, "alpha2": 0.0}
+    params["tau"] = 0.01
+    sc = dc.replace(sc, controller=dc.replace(sc.controller, kind="pr", params=params))
+    return _ideal(sc, duration=1.0, ref={"kind": "step", "amplitude": 1e-3, "t0": 0.05})
+
+
+def test_pr_step_agrees_with_simulation():
+    # flexible joint (Sec. 6.1 plant), sin(theta1 + theta2) ~ its argument at 1 mrad: the cubic
+    # term is 2e-7 relative; PR on the error x - (r, r', 0, 0) (tau_loop.h). Measured 4.0e-8.
+    rel, res, pr = _compare(_pr_copy())
+    assert np.all(rel <= 1e-6), rel
+    assert_allclose(pr.u, res.col("u_cmd"), rtol=0, atol=1e-6 * np.abs(pr.u).max())
+
+
+def _move_errors(sc):
+    """Errors of the fblin output h = theta1 + theta2 and of h', relative to their largest
+    |value|; of the angles and the rates, relative to the largest |angle| / |rate| of the run."""
+    _, res, pr = _compare(sc)
+    xs = res.data[:, 1:5]
+    h, hp = xs[:, 0] + xs[:, 2], pr.x[:, 0] + pr.x[:, 2]
+    w, wp = xs[:, 1] + xs[:, 3], pr.x[:, 1] + pr.x[:, 3]
+    e = np.abs(xs - pr.x).max(axis=0)
+    return (
+        np.abs(h - hp).max() / np.abs(h).max(),
+        np.abs(w - wp).max() / np.abs(w).max(),
+        e[[0, 2]] / np.abs(xs[:, [0, 2]]).max(),
+        e[[1, 3]] / np.abs(xs[:, [1, 3]]).max(),
+    )
+
+
+@pytest.mark.parametrize(
+    "name, h_tol",
+    # measured h / h' errors at the shipped pi/2 move: fs 4.0e-6 / 7.3e-6, pr 1.1e-6 / 4.2e-6
+    [("ochoa2019-fs", 2e-5), ("ochoa2019-pr-sigma-star", 2e-5)],
+)
+def test_fblin_output_follows_the_linear_model_on_the_full_move(name, h_tol):
+    # ochoa-ortega-2019 Sec. 6.3: 0 -> pi/2 in 0.6 s from t = 1 s (rest_to_rest, with the 4th
+    # derivative feed-forward of Eq. 41). The linearising law makes the z dynamics linear
+    # whatever the angle, so the output h = theta1 + theta2 follows the sampled linear model even
+    # at pi/2; the plant states do not: theta2 = -(k4/c) sin(h) (the link's static deflection
+    # under gravity) against the linear model's -(k4/c) h, 3.4 % at pi/2.
+    sc = _ideal(_load(name), duration=2.5)
+    eh, ew, ep, _ = _move_errors(sc)
+    assert eh <= h_tol and ew <= 2.5 * h_tol, (eh, ew)
+    assert np.all(ep > 1e-2), ep
+
+
+@pytest.mark.parametrize("name", ["ochoa2019-fs", "ochoa2019-pr-sigma-star"])
+def test_fblin_small_move_agrees_with_simulation(name):
+    # The same move at 1/100 of the amplitude (15.7 mrad): the plant's nonlinearity is then
+    # below 1e-6; what is left is the firmware's resolution at the fixed fblin z scales
+    # (P = 8 rad, W = 64 rad/s): the velocity estimate moves in steps of P 2^-31 / Ts =
+    # 3.7e-5 rad/s, z4 = c x4 - ... in steps of |c| 3.7e-5 = 0.06 rad/s^3, so V jitters by
+    # ~beta4 0.06 / b ~ 5e-4 V. Measured: angles 4.1e-6 of the largest angle, rates 3.1e-5 of
+    # the largest rate (fs), 4.0e-6 / 1.9e-5 (pr); the output h 4.5e-7 / 2.3e-7.
+    sc = _ideal(_load(name), scale=0.01, duration=2.5)
+    eh, _, ep, ev = _move_errors(sc)
+    assert eh <= 2e-6, eh
+    assert np.all(ep <= 2e-5), ep
+    assert np.all(ev <= 1e-4), ev
+
+
+# ----------------------------------------------------------------------------- receptance
+def test_receptance_free_decay_agrees_with_simulation():
+    # araujo-2021 test case 1, gains k (Table 2), tau_f = 40, tau_g = 50 samples at 1 kHz: the
+    # shipped free decay from theta2 = 0.05 rad scaled to 0.5 mrad (the arm's cos/sin and
+    # Coriolis terms are then 2.5e-7 relative; the 0.4 N m motor never saturates). Measured
+    # 3.4e-7 (theta1, the smallest state): the command's Q31 LSB of 0.4 N m.
+    sc = _ideal(_load("araujo2021-tc1-k"), scale=0.01, duration=2.0)
+    rel, _, _ = _compare(sc)
+    assert np.all(rel <= 1e-6), rel
+
+
+def test_receptance_square_wave_agrees_with_simulation():
+    # Araujo's pick-and-place square wave (both links follow r: tau_loop.h reference state
+    # (r, r', r, r')), 1 mrad, period 1 s. Measured 5.3e-7 (theta2').
+    sc = _ideal(
+        _load("araujo2021-tc1-k"),
+        duration=2.0,
+        ref={"kind": "square", "amplitude": 1e-3, "period": 1.0, "t0": 0.1},
+        q0=((0.0, 0.0), (0.0, 0.0)),
+    )
+    rel, _, _ = _compare(sc)
+    assert np.all(rel <= 1e-6), rel
+
+
 # ----------------------------------------------------------------------------- API
 def test_initial_state_and_reference_follow_the_simulator():
     sc = _ideal(_load("szaksz2021-pd-stable"), q0=((0.002, -0.001), (0.0, 0.0)))

@@ -827,6 +827,8 @@ def predict(
     gains: Mapping[str, object] | None = None,
     delays: Mapping[str, int] | None = None,
     duration: float | None = None,
+    *,
+    firmware: Mapping[str, object] | None = None,
 ) -> Prediction:
     """Propagate the sampled linear loop X_{k+1} = Phi X_k + Gamma rho_k + c over the scenario.
 
@@ -855,9 +857,16 @@ def predict(
         simulation's firmware dict (the simulator rounds delays to nearest).
     duration : float, optional
         Override of [sim] duration [s].
+    firmware : mapping, optional
+        A firmware dict (``SimResult.firmware``): shorthand for ``gains, delays =
+        firmware_values(firmware)`` (explicit gains / delays entries override it).
     """
     import scipy.sparse
 
+    if firmware is not None:
+        fg, fd = firmware_values(firmware)
+        gains = {**fg, **dict(gains or {})}
+        delays = {**fd, **dict(delays or {})}
     loop = sampled_loop(sc, gains, delays)
     rate = sc.loop.rate
     ts_ = 1.0 / rate
@@ -889,23 +898,29 @@ def linear_settling(
     delays: Mapping[str, int] | None = None,
     duration: float | None = None,
     *,
+    firmware: Mapping[str, object] | None = None,
     band: float = 0.02,
     coordinate: int = 0,
 ) -> dict:
     """Settling and rise time of the predicted response of coordinate q_coordinate.
 
-    After the last change of the reference (or from t = 0 for a free response), the response
-    settles when it stays within ``band`` x the size of its excursion of the final value
-    (the value at the end of the prediction); rise time 10 % -> 90 % of the move. Returns
-    ``{"t_settle", "t_rise", "final", "excursion", "t_start"}`` (times after t_start [s];
-    None when not reached).
+    From the start of the reference's last manoeuvre (the last step or square-wave edge, the
+    start of the last rest-to-rest move, the ramp's start; t = 0 for a free response), the
+    response settles when it stays within ``band`` x its largest deviation from the final value
+    (the value at the end of the prediction) from then on; the rise time is 10 % -> 90 % of
+    the move from the value before the manoeuvre to the final value. Returns ``{"t_settle",
+    "t_rise", "final", "excursion", "t_start"}`` (times after t_start [s]; None when not
+    reached within the duration).
     """
-    pr = predict(sc, gains, delays, duration)
+    pr = predict(sc, gains, delays, duration, firmware=firmware)
     plant = linear_plant(sc)
     y = pr.x @ plant.Cq[coordinate]
     ref = pr.ref
     changes = np.flatnonzero(np.abs(np.diff(ref)) > 0)
-    i0 = int(changes[-1]) + 1 if changes.size and sc.reference.kind != "ramp" else 0
+    i0 = 0
+    if changes.size:
+        gaps = np.flatnonzero(np.diff(changes) > 1)  # runs of consecutive changes
+        i0 = int(changes[gaps[-1] + 1 if gaps.size else 0]) + 1
     final = float(y[-1])
     seg = y[i0:]
     start = float(y[i0 - 1]) if i0 > 0 else float(y[0])

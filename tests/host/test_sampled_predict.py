@@ -258,3 +258,33 @@ def test_linear_settling_of_the_pd_step():
     # rightmost pair -9.42 +- 131j (scenario notes): 2 % in about ln(50)/9.4 = 0.42 s
     assert 0.2 < st["t_settle"] < 0.8
     assert 0.0 < st["t_rise"] < st["t_settle"]
+
+
+def test_transport_delays_and_initial_state_agree_with_simulation():
+    # Fractional sensing (1.5 Ts) and actuation (2.3 Ts) transport delays on top of the
+    # computation delay, from a displaced, moving initial state: the sensed history before
+    # t = 0 is the constant initial past and the commands in flight are 0 (sim_runner.c).
+    # Measured 5.1e-8 (x1').
+    sc = _load("szaksz2021-pd-stable")
+    sc = dc.replace(
+        sc,
+        sensor=dc.replace(sc.sensor, delay=1.5e-4),
+        actuator=dc.replace(sc.actuator, delay=2.3e-4),
+    )
+    sc = _ideal(sc, duration=0.5, ctrl={"saturation": "clamp"}, q0=((0.003, -0.002), (0.1, 0.0)))
+    rel, res, _ = _compare(sc)
+    assert np.all(rel <= 1e-6), rel
+    # the firmware shorthand gives the same prediction
+    a = predict(sc, firmware=res.firmware)
+    b = predict(sc, *firmware_values(res.firmware))
+    assert_array_equal(a.x, b.x)
+
+
+def test_linear_settling_of_the_fblin_move():
+    # the Sec. 6.3 move ends at t = 1.6 s; FS's slowest double root -15.774 (scenario notes)
+    # settles the rest within a fraction of a second; the settle is timed from the move's start
+    sc = _ideal(_load("ochoa2019-fs"), duration=3.0)
+    st = linear_settling(sc, coordinate=0)
+    assert st["t_start"] == pytest.approx(1.0 + 1e-4)
+    assert 0.3 < st["t_settle"] < 1.5
+    assert 0.1 < st["t_rise"] < 0.6

@@ -756,12 +756,19 @@ def _quantize_gains(
     return scales, out, grid, notes
 
 
-def _delay(name: str, tau: float, rate: float, rounding: str) -> QuantizedDelay:
+def _delay(name: str, tau: float, rate: float, rounding: str, comp: int = 0) -> QuantizedDelay:
+    """Integer delay line for tau at `rate`, shortened by `comp` samples of loop latency
+    (scenario loop.delay_compensation; the line cannot become negative)."""
     tau = float(tau)
     if not math.isfinite(tau) or tau < 0:
         raise QuantizationError(f"delay {name} = {tau!r}: expected a finite delay >= 0 [s]")
     x = tau * rate
     n = math.ceil(x - 1e-9 * max(1.0, x)) if rounding == "ceil" else math.floor(x + 0.5)
+    if comp > n:
+        raise QuantizationError(
+            f"loop.delay_compensation = {comp}: exceeds the delay line {name} of {n} samples"
+        )
+    n -= comp
     if n > DELAY_MAX_CAPACITY - 1:
         raise QuantizationError(
             f"delay {name} = {tau:g} s: {n} samples at {rate:g} Hz exceed the largest delay line "
@@ -946,7 +953,8 @@ def quantize(
     scales = Scales(tuple(pos), tuple(vel), ufs, z, tuple(notes))
     scales, gains, grid, gnotes = _quantize_gains(spec, scales, kind)
     scales = replace(scales, notes=scales.notes + tuple(gnotes))
-    delays = {name: _delay(name, tau, rate, rounding) for name, tau in spec.delays}
+    comp = int(getattr(sc.loop, "delay_compensation", 0))
+    delays = {name: _delay(name, tau, rate, rounding, comp) for name, tau in spec.delays}
     p = sc.controller.params
     q31: dict[str, int] = {}
     options: dict[str, object] = {"delay_rounding": rounding}

@@ -218,6 +218,7 @@ class Loop:
 
     rate: float
     computation_delay: bool = True
+    delay_compensation: int = 0  # samples taken off every controller delay line (see docs)
 
     @property
     def period(self) -> float:
@@ -717,10 +718,11 @@ def _limits(tab: Mapping, w: str, p: dict) -> None:
 
 def _loop(doc: Mapping) -> Loop:
     tab = _table(doc, "loop", required=True)
-    _no_extra(tab, "loop", {"rate", "computation_delay"}, "loop")
+    _no_extra(tab, "loop", {"rate", "computation_delay", "delay_compensation"}, "loop")
     return Loop(
         rate=_number(tab, "rate", "loop", lo=0.0, lo_open=True),
         computation_delay=_boolean(tab, "computation_delay", "loop", True),
+        delay_compensation=_integer(tab, "delay_compensation", "loop", 0, lo=0, hi=64),
     )
 
 

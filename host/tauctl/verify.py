@@ -149,6 +149,9 @@ def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
         q=tuple(x * scale for x in sc.initial.q),
         qd=tuple(x * scale for x in sc.initial.qd),
     )
+    if sc.reference.kind == "ramp":
+        # A ramp's linear regime is the sliding equilibrium at the scenario's speed: keep it.
+        ref = dataclasses.replace(ref, velocity=sc.reference.velocity)
     sen = dataclasses.replace(sc.sensor, encoder_cpr=0.0, noise_std=0.0)
     return dataclasses.replace(sc, reference=ref, initial=ini, sensor=sen)
 
@@ -185,24 +188,61 @@ def _response_signal(sc: Scenario, res: simulate.SimResult) -> tuple[np.ndarray,
     return res.t, y
 
 
-def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, int]:
-    """Start, end and stride of the identification window, and the included root count."""
+def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, int, list[complex]]:
+    """Start, end and stride of the identification window, and the roots it can observe.
+
+    Roots whose real part lies more than 3 |Re s1| left of the dominant one have died out
+    (e^-8) when the window opens; the dominant ones are then observed until they decay to
+    ~1e-7 (or, when growing, until they have grown 5-fold, inside the firmware ranges).
+    The window closes before the reference moves again.
+    """
     ts = sc.loop.period
-    start = sc.reference.t0 if sc.reference.kind != "none" else 0.0
-    if sc.reference.kind == "rest_to_rest":
-        start += sc.reference.duration
+    ref = sc.reference
+    start = ref.t0 if ref.kind != "none" else 0.0
+    if ref.kind == "rest_to_rest":
+        start += ref.duration
     dom = samp[0].real
-    # Wait for roots decaying more than 4x faster than the dominant one to die out (e^-8 of
-    # their start), then observe the dominant ones until they fall to 1e-7.
-    fast = [z for z in samp if z.real < 4 * dom]
+    thr = dom - 3.0 * max(abs(dom), 1e-9)
+    included = [z for z in samp if z.real >= thr]
+    fast = [z for z in samp if z.real < thr]
     wait = 8.0 / abs(fast[0].real) if fast and fast[0].real < 0 else 0.0
     start += wait + 10 * ts
-    span = 16.0 / abs(dom) if dom < -1e-9 else 20.0
+    # growth: 5-fold at most, inside the range headroom the simulator gives the quantizer
+    span = 16.0 / abs(dom) if dom < -1e-9 else (math.log(5.0) / dom if dom > 1e-9 else 20.0)
     end = min(start + span, sc.sim.duration)
-    wmax = max(abs(z.imag) for z in samp[: max(1, len(samp) - len(fast))]) + abs(dom)
+    if ref.kind == "rest_to_rest" and ref.hold > 0:
+        end = min(end, ref.t0 + ref.duration + ref.hold)
+    wmax = max(abs(z.imag) for z in included) + abs(dom)
     stride = max(1, int((2 * math.pi / max(wmax, 1e-9)) / (24 * ts)))
     stride = min(stride, max(1, int((end - start) / ts / 400)))
-    return start, end, stride
+    return start, end, stride, included
+
+
+_DELAY_FIELDS = {
+    "pd": ("tau",),
+    "pr": ("tau",),
+    "fblin_pr": ("tau",),
+    "pid_tdf": ("T",),
+    "receptance": ("tau_f", "tau_g"),
+}
+
+
+def _with_firmware_delays(sc: Scenario, delays: dict | None) -> Scenario:
+    """The scenario with each controller delay replaced by the firmware's N Ts."""
+    if not delays:
+        return sc
+    p = dict(sc.controller.params)
+    for key in _DELAY_FIELDS.get(sc.controller.kind, ()):
+        if key in delays:
+            p[key] = delays[key] * sc.loop.period
+    return dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, params=p))
+
+
+def _cluster_mean(center: complex, m: int, pool: list[complex]) -> complex | None:
+    if len(pool) < m:
+        return None
+    near = sorted(pool, key=lambda z: abs(z - center))[:m]
+    return complex(np.mean(near))
 
 
 # ----------------------------------------------------------------------------- main
@@ -247,36 +287,43 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
         "delays": fw.get("delays", {}),
     }
 
-    # (a) continuous, and the sampling-equivalent continuous loop for the bound
+    # (a) continuous, and the sampling-equivalent continuous loop for the bound: the firmware's
+    # integer delays N Ts plus the computation delay and the ZOH's Ts/2
     spec_c = spectrum.rightmost_roots(models.closed_loop(sc), count=N_ROOTS)
     v.continuous = [r.value for r in spec_c.roots]
     v.continuous_mult = [r.multiplicity for r in spec_c.roots]
-    spec_e = spectrum.rightmost_roots(models.closed_loop(sc, sampling_delay=True), count=N_ROOTS)
+    sc_fw = _with_firmware_delays(sc, delays)
+    spec_e = spectrum.rightmost_roots(
+        models.closed_loop(sc_fw, sampling_delay=True), count=N_ROOTS + 4
+    )
     v.equivalent = [r.value for r in spec_e.roots]
 
     # (b) sampled, with the firmware's gains and delays
-    spec_s = sampled.sampled_spectrum(sc, gains, delays, count=N_ROOTS)
+    spec_s = sampled.sampled_spectrum(sc, gains, delays, count=N_ROOTS + 4)
     v.sampled = [r.value for r in spec_s.roots]
+    samp_all = [r.value for r in spec_s.roots for _ in range(r.multiplicity)]
+    eq_all = [r.value for r in spec_e.roots for _ in range(r.multiplicity)]
 
-    # sampled vs continuous within the rate-derived bound (cluster means for multiple roots)
-    worst = []
-    for (pc, pe), (_, ps) in zip(
-        identify.match_roots(v.continuous, v.equivalent),
-        identify.match_roots(v.continuous, v.sampled),
-        strict=True,
-    ):
-        if pe is None or ps is None:
+    # sampled vs continuous within the rate-derived bound; an m-fold continuous root is
+    # compared through the mean of the m nearest sampled (and equivalent) roots, since any
+    # perturbation splits it by O(eps^(1/m)) while the cluster mean moves by O(eps).
+    rows = []
+    dom_re = v.continuous[0].real
+    for pc, m in zip(v.continuous, v.continuous_mult, strict=True):
+        if pc.real < dom_re - 0.5 * abs(dom_re) - 1e-9:
+            continue  # judge the dominant part of the spectrum
+        ps = _cluster_mean(pc, m, samp_all)
+        pe = _cluster_mean(pc, m, eq_all)
+        if ps is None or pe is None:
+            rows.append((math.inf, 0.0, pc, ps, m))
             continue
         bound = 2 * abs(pe - pc) + 0.005 * abs(pc)
-        worst.append((abs(ps - pc), bound, pc, ps))
-    rightmost = [
-        w
-        for w in worst
-        if w[2].real >= v.continuous[0].real - 1e-9 - 0.5 * abs(v.continuous[0].real)
-    ]
-    ok = all(d <= b for d, b, _, _ in rightmost)
+        rows.append((abs(ps - pc), bound, pc, ps, m))
+    ok = bool(rows) and all(d <= b for d, b, *_ in rows)
     detail = "; ".join(
-        f"{_fmt(pc)} -> {_fmt(ps)}: |Δ| {d:.3g} ≤ {b:.3g}" for d, b, pc, ps in rightmost
+        f"{_fmt(pc)}{f' (x{m}, cluster mean)' if m > 1 else ''} -> {_fmt(ps)}: "
+        f"|Δ| {d:.3g} ≤ {b:.3g}"
+        for d, b, pc, ps, m in rows
     )
     v.checks.append(Check("sampled vs continuous (rate-derived bound)", ok, detail))
 
@@ -305,9 +352,8 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
     samp = [z for z in v.sampled]
     if not samp:
         return
-    start, end, stride = _identify_window(sc, samp)
+    start, end, stride, included = _identify_window(sc, samp)
     dom = samp[0].real
-    included = [z for z in samp if z.real >= 4 * dom] if dom < 0 else samp[:2]
     names = simulate.state_names(sc.plant.model, len(sc.initial.q))
     t = res.t
     sel = (t >= start) & (t <= end)
@@ -397,26 +443,62 @@ def _late_amplitude(t: np.ndarray, y: np.ndarray, frac: float = 0.25) -> float:
     return float(0.5 * (np.max(y[sel]) - np.min(y[sel])))
 
 
+def _sampled_kp_cr(sc: Scenario, gains: dict, delays: dict, kp_guess: float) -> float:
+    """Critical proportional gain of the sampled loop (rightmost root on the imaginary axis),
+    other gains and the delays as the firmware has them."""
+    from scipy.optimize import brentq
+
+    def absc(kp: float) -> float:
+        g = dict(gains)
+        g["kp"] = kp
+        return sampled.sampled_spectrum(sc, g, delays, count=2).roots[0].re
+
+    lo, hi = 0.8 * kp_guess, 1.25 * kp_guess
+    return float(brentq(absc, lo, hi, xtol=1e-9 * kp_guess, rtol=1e-12))
+
+
+def _hopf_check(v: ScenarioVerdict, sc: Scenario, run, t, y) -> None:
+    """Limit-cycle amplitude of the saturated PD against the Hopf analysis (Szaksz–Stepan
+    Eqs. 44-49), at the same distance past the critical gain of the loop as implemented."""
+    from .hopf import PdPhysical, pd_hopf_amplitude
+
+    p, c = sc.plant.params, sc.controller.params
+    phys = PdPhysical(p["m1"], p["m2"], p["k"], c["tau"], c["kd"], c["Q"])
+    hop = phys.hopf()
+    h = hop["dimensionless"]
+    to_dl = c["tau"] ** 2 / p["m1"]
+    fw = run.firmware
+    gains, delays = dict(fw["physical_gains"]), fw["delay_samples"]
+    kp_fw = float(gains["kp"])
+    kpcr_s = _sampled_kp_cr(sc, gains, delays, hop["Kp_cr"])
+    a_paper = float(phys.amplitude(kp_fw)[0])
+    h_s = dataclasses.replace(h, kp_cr=kpcr_s * to_dl)
+    a_pred = float(pd_hopf_amplitude(h_s, kp_fw * to_dl)[0])
+    a_sim = _late_amplitude(t, y)
+    err = abs(a_sim - a_pred) / a_pred if a_pred > 0 else math.inf
+    v.notes.append(
+        f"Hopf: continuous Kp_cr = {hop['Kp_cr']:.6g} N/m, sampled-loop Kp_cr = {kpcr_s:.6g} N/m "
+        f"({kpcr_s / hop['Kp_cr'] - 1:+.3%}); Kp = {kp_fw:.6g} N/m = {kp_fw / kpcr_s:.5f} x the "
+        f"sampled Kp_cr. Amplitude of Eq. (48) at the paper's Kp_cr: {a_paper:.5g} m; at the "
+        f"sampled Kp_cr: {a_pred:.5g} m."
+    )
+    v.checks.append(
+        Check(
+            "limit-cycle amplitude vs Hopf prediction (Szaksz–Stepan Eq. 48), within 2 %",
+            (not run.diverged) and err <= 0.02,
+            f"A1 simulated {a_sim:.5g} m, predicted {a_pred:.5g} m ({err:.2%}) at "
+            f"Kp/Kp_cr = {kp_fw / kpcr_s:.5f}",
+        )
+    )
+    v._traces["hopf"] = (a_sim, a_pred)
+
+
 def _nonlinear(v: ScenarioVerdict, sc: Scenario, run: simulate.SimResult, expect: str) -> None:
     t, y = _response_signal(sc, run)
     v._traces["y"] = (t, y)
     unstable_pred = any(z.real > 0 for z in v.sampled)
     if expect == "limit_cycle":
-        from .hopf import PdPhysical
-
-        p, c = sc.plant.params, sc.controller.params
-        phys = PdPhysical(p["m1"], p["m2"], p["k"], c["tau"], c["kd"], c["Q"])
-        a1_pred = float(phys.amplitude(c["kp"])[0])
-        a1_sim = _late_amplitude(t, y)
-        err = abs(a1_sim - a1_pred) / a1_pred if a1_pred > 0 else math.inf
-        v.checks.append(
-            Check(
-                "limit-cycle amplitude vs Hopf prediction (Szaksz–Stepan Eq. 48), within 2 %",
-                (not run.diverged) and err <= 0.02,
-                f"A1 simulated {a1_sim:.5g} m, predicted {a1_pred:.5g} m ({err:.2%})",
-            )
-        )
-        v._traces["hopf"] = (a1_sim, a1_pred)
+        _hopf_check(v, sc, run, t, y)
         return
     if expect in ("unstable", "stick_slip"):
         # The paper's unstable side: the equilibrium must be unstable in the sampled model and

@@ -180,12 +180,20 @@ def _fmt(z: complex | None) -> str:
 
 def _response_signal(sc: Scenario, res: simulate.SimResult) -> tuple[np.ndarray, np.ndarray]:
     """(t, y) of the judged coordinate: position, or the tracking error for a ramp."""
-    names = simulate.coord_names(sc.plant.model, len(sc.initial.q))
-    c = names[_output_coord(sc)]
-    y = res.col(c)
+    return res.t, _output(sc, lambda name: res.col(name), res.col("ref"))
+
+
+def _output(sc: Scenario, col, ref: np.ndarray) -> np.ndarray:
+    """The judged output from state columns: the tracked coordinate (for the flexible joint
+    the linearising output h = theta1 + theta2, Ochoa Eq. 33), minus the reference for a ramp."""
+    if sc.plant.model == "flexible_joint":
+        y = col("theta1") + col("theta2")
+    else:
+        names = simulate.coord_names(sc.plant.model, len(sc.initial.q))
+        y = col(names[_output_coord(sc)])
     if sc.reference.kind == "ramp":
-        y = y - res.col("ref")
-    return res.t, y
+        y = y - ref
+    return y
 
 
 def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, int, list[complex]]:
@@ -193,7 +201,8 @@ def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, i
 
     Roots whose real part lies more than 3 |Re s1| left of the dominant one have died out
     (e^-8) when the window opens; the dominant ones are then observed until they decay to
-    ~1e-7 (or, when growing, until they have grown 5-fold, inside the firmware ranges).
+    e^-8 (3e-4, above the fixed-point floor of the velocity estimate), or, when growing, until
+    they have grown 5-fold (inside the firmware ranges).
     The window closes before the reference moves again.
     """
     ts = sc.loop.period
@@ -208,7 +217,7 @@ def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, i
     wait = 8.0 / abs(fast[0].real) if fast and fast[0].real < 0 else 0.0
     start += wait + 10 * ts
     # growth: 5-fold at most, inside the range headroom the simulator gives the quantizer
-    span = 16.0 / abs(dom) if dom < -1e-9 else (math.log(5.0) / dom if dom > 1e-9 else 20.0)
+    span = 8.0 / abs(dom) if dom < -1e-9 else (math.log(5.0) / dom if dom > 1e-9 else 20.0)
     end = min(start + span, sc.sim.duration)
     if ref.kind == "rest_to_rest" and ref.hold > 0:
         end = min(end, ref.t0 + ref.duration + ref.hold)
@@ -328,7 +337,10 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     v.checks.append(Check("sampled vs continuous (rate-derived bound)", ok, detail))
 
     # (c, d) linear regime: identify the dominant roots
-    lin = linear_regime(sc)
+    # The feedback-linearised loop is linear in z at any amplitude (the cancellation is exact up
+    # to fixed point), so its linear-regime run keeps the full move, which keeps the transient
+    # well above the velocity estimate's fixed-point floor.
+    lin = linear_regime(sc, 1.0 if sc.controller.kind in ("fblin_pr", "fblin_fs") else LINEAR_SCALE)
     lrun = simulate.simulate(lin)
     if lrun.diverged:
         v.checks.append(Check("linear-regime run", False, f"simulation {lrun.status}"))
@@ -348,30 +360,70 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     return v
 
 
+def _window_data(sc: Scenario, col, ref: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The identification channels: every plant state (the linearising output h for the
+    flexible joint, which carries every mode of the z loop), minus the ramp for a ramp."""
+    names = simulate.state_names(sc.plant.model, len(sc.initial.q))
+    if sc.plant.model == "flexible_joint":
+        ys = (col("theta1") + col("theta2"))[sel][:, None]
+    else:
+        ys = np.column_stack([col(n) for n in names])[sel]
+    if sc.reference.kind == "ramp":
+        ys = ys - np.outer(ref[sel], [1.0 if n == names[0] else 0.0 for n in names])
+    return ys
+
+
+def _pencil(ts: np.ndarray, ys: np.ndarray, order: int, stride: int, dom: float) -> list[complex]:
+    scale = np.max(np.abs(ys - ys[-1]), axis=0)
+    scale[scale == 0] = 1.0
+    got = identify.dominant_roots(ts, ys / scale, order=order, stride=stride, min_amplitude=1e-6)
+    return [r.s for r in got if abs(r.s) > 1e-6 * max(1.0, abs(dom))]
+
+
 def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult) -> None:
-    samp = [z for z in v.sampled]
+    """Identify the dominant roots from the firmware's linear-regime response and compare them
+    with the sampled model's. The same identification is first run on the sampled model's own
+    predicted response (noise-free, exact): the roots it recovers to 0.1 % are the ones this
+    experiment observes, and only those are judged (a root the experiment barely excites
+    cannot be identified from any data and says nothing about the firmware)."""
+    samp = list(v.sampled)
     if not samp:
         return
     start, end, stride, included = _identify_window(sc, samp)
     dom = samp[0].real
-    names = simulate.state_names(sc.plant.model, len(sc.initial.q))
     t = res.t
     sel = (t >= start) & (t <= end)
     if sel.sum() < 50:
         v.checks.append(Check("identification window", False, f"only {sel.sum()} samples"))
         return
-    ys = np.column_stack([res.col(n) for n in names])[sel]
-    ts = t[sel]
-    if sc.reference.kind == "ramp":
-        ys = ys - np.outer(res.col("ref")[sel], [1.0 if n == names[0] else 0.0 for n in names])
-    # remove the equilibrium by including a constant (and, for ramps, a linear drift) term
     order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
-    scale = np.max(np.abs(ys - ys[-1]), axis=0)
-    scale[scale == 0] = 1.0
-    got = identify.dominant_roots(ts, ys / scale, order=order, stride=stride, min_amplitude=1e-6)
-    ident = [r.s for r in got if abs(r.s) > 1e-6 * max(1.0, abs(dom))]
+    ident = _pencil(t[sel], _window_data(sc, res.col, res.col("ref"), sel), order, stride, dom)
     v.identified = ident
-    pairs = _pairs_within(included, ident, ROOT_RTOL)
+    observable = included
+    try:
+        pred = sampled.predict(sc, firmware=res.firmware)
+        psel = (pred.t >= start) & (pred.t <= end)
+        sn = simulate.state_names(sc.plant.model, len(sc.initial.q))
+        pid = _pencil(
+            pred.t[psel],
+            _window_data(sc, lambda n: pred.x[:, sn.index(n)], pred.ref, psel),
+            order,
+            stride,
+            dom,
+        )
+        observable = [p for p, _q, ok in _pairs_within(included, pid, 1e-3) if ok]
+        missed = [p for p in included if p not in observable]
+        if missed:
+            v.notes.append(
+                "not observable in this experiment (not recovered from the exact linear "
+                "prediction either): " + ", ".join(_fmt(z) for z in missed)
+            )
+    except (AttributeError, TauctlError) as exc:
+        v.notes.append(f"identification not calibrated on the prediction: {exc}")
+    if not observable:
+        v.checks.append(Check("identified vs sampled roots", False, "no observable root"))
+        return
+    pairs = _pairs_within(observable, ident, ROOT_RTOL)
     ok = all(p[2] for p in pairs)
     detail = "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
     v.checks.append(
@@ -403,22 +455,41 @@ def _settling(v, sc, run, gains, delays, expect) -> None:
     except (AttributeError, TauctlError) as exc:  # predict() not available for this law
         v.checks.append(Check("linear prediction", False, f"unavailable: {exc}"))
         return
-    names = simulate.coord_names(sc.plant.model, len(sc.initial.q))
     sn = simulate.state_names(sc.plant.model, len(sc.initial.q))
-    c = names[_output_coord(sc)]
-    yp = pred.x[:, sn.index(c)]
-    if sc.reference.kind == "ramp":
-        yp = yp - pred.ref
+    yp = _output(sc, lambda name: pred.x[:, sn.index(name)], pred.ref)
     v._traces["pred"] = (pred.t, yp)
-    t0 = sc.reference.t0 if sc.reference.kind != "none" else 0.0
+    ref = sc.reference
+    t0 = ref.t0 if ref.kind != "none" else 0.0
+    if ref.kind == "rest_to_rest" and ref.hold > 0:
+        # judge the outbound move only: the window closes when the return move starts
+        t_end = ref.t0 + ref.duration + ref.hold
+        keep_s, keep_p = t < t_end, pred.t < t_end
+        t, y = t[keep_s], y[keep_s]
+        tp, yp = pred.t[keep_p], yp[keep_p]
+    else:
+        tp = pred.t
     kw: dict[str, Any] = {"t0": t0}
-    if sc.reference.kind in ("step", "rest_to_rest"):
-        final = float(pred.ref[-1]) if sc.reference.kind == "step" else float(yp[-1])
-        kw.update(initial=float(yp[np.searchsorted(pred.t, t0)]), final=final)
-    elif sc.reference.kind == "none":
-        kw.update(final=0.0)
+    y0 = float(yp[np.searchsorted(tp, t0)])
+    if ref.kind in ("step", "rest_to_rest"):
+        kw.update(initial=y0, final=float(ref.amplitude))
+    elif ref.kind == "none":
+        kw.update(initial=y0, final=0.0)
+    # A band narrower than the sensor can resolve cannot be met by any loop: widen it to two
+    # encoder counts and say so.
+    band = 0.02
+    cpr = sc.sensor.encoder_cpr
+    if cpr > 0 and "final" in kw:
+        res = (2 * math.pi if sc.plant.model in ("flexible_joint", "two_link_arm") else 1.0) / cpr
+        span = abs(kw["final"] - kw["initial"])
+        if span > 0 and 2 * res / span > band:
+            band = 2 * res / span
+            v.notes.append(
+                f"settling band widened from 2 % to {band:.2%}: two encoder counts "
+                f"({2 * res:.3g}) of a {span:.3g} response"
+            )
+    kw["band"] = band
     try:
-        ts_p = identify.settling_time(pred.t, yp, **kw)
+        ts_p = identify.settling_time(tp, yp, **kw)
         ts_s = identify.settling_time(t, y, **kw)
     except TauctlError as exc:
         v.notes.append(f"settling time not defined: {exc}")
@@ -427,13 +498,13 @@ def _settling(v, sc, run, gains, delays, expect) -> None:
     ok = math.isfinite(ts_p) and abs(ts_s - ts_p) <= SETTLING_RTOL * ts_p
     v.checks.append(
         Check(
-            f"settling time (2 % band) within {SETTLING_RTOL:.0%} of the linear prediction",
+            f"settling time ({band:.2%} band) within {SETTLING_RTOL:.0%} of the linear prediction",
             ok,
             f"simulated {ts_s:.5g} s, predicted {ts_p:.5g} s",
         )
     )
     if sc.reference.kind == "step":
-        v.rise_pred = identify.rise_time(pred.t, yp, initial=kw["initial"], final=kw["final"])
+        v.rise_pred = identify.rise_time(tp, yp, initial=kw["initial"], final=kw["final"])
         v.rise_sim = identify.rise_time(t, y, initial=kw["initial"], final=kw["final"])
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "numeric_fields",
     "Link",
     "request_params",
+    "stop_on_sigterm",
 ]
 
 DEFAULT_GROUP = "239.255.76.67"
@@ -367,3 +368,33 @@ def request_params(
             next_send = time.monotonic() + resend
         link.handle(0.02)
     return got[0] if got else None
+
+
+# --------------------------------------------------------------------------- clean stops
+
+
+class stop_on_sigterm:
+    """Within the block, SIGTERM raises KeyboardInterrupt (as Ctrl-C does), so that ``kill PID``
+    stops a recorder, monitor or driver through the same clean path (logs closed, summary
+    printed). A SIGINT that the parent shell set to ignored is re-armed as well."""
+
+    def __enter__(self):
+        import signal
+
+        def _raise(_sig, _frm):
+            raise KeyboardInterrupt
+
+        self._old = {}
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                self._old[sig] = signal.signal(sig, _raise)
+            except ValueError:  # not the main thread: leave the handlers alone
+                pass
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False

@@ -14,6 +14,7 @@ The generated package is prefixed ``tauctl_lcmgen`` because lcm-gen's own module
 
 from __future__ import annotations
 
+import fcntl
 import importlib
 import os
 import subprocess
@@ -92,7 +93,13 @@ def _generate() -> None:
 def _load():
     gen = gen_py_dir()
     if os.environ.get("TAUCTL_LCM_GEN_PY") is None and _stale(gen):
-        _generate()
+        # one generator at a time: a second process waits, then finds the bindings fresh
+        lock_path = repo_root() / "build" / ".lcm-gen.lock"
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(lock_path, "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if _stale(gen):
+                _generate()
     if str(gen) not in sys.path:
         sys.path.insert(0, str(gen))
     try:

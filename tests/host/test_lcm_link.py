@@ -390,3 +390,24 @@ def test_read_log_survives_a_truncated_tail_and_garbage_events(tmp_path):
     np.testing.assert_array_equal(data.tick, np.arange(49))
     path.write_bytes(full)
     assert not read_log(path).truncated_tail and read_log(path).messages == 50
+
+
+def test_record_cli_stops_cleanly_on_sigterm(url, tmp_path):
+    """`kill PID` ends `tauctl record` like Ctrl-C: the log is closed and complete."""
+    out = tmp_path / "cli.lcmlog"
+    proc = subprocess.Popen([sys.executable, "-m", "tauctl", "record", "--out", str(out),
+                             "--url", url, "--json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        th = _publish_series(url, 100, start_delay=1.0)
+        th.join(10)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        res, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    st = json.loads(res)
+    assert st["channels"][T.CHANNEL_TELEMETRY] == 100
+    assert read_log(out).messages == 100

@@ -7,7 +7,7 @@ import json
 
 from .. import lcm_types as T
 from ..errors import LinkError, ScenarioError
-from ..lcm_link import Link, request_params
+from ..lcm_link import Link, request_params, stop_on_sigterm
 from ..monitor import DEFAULT_FIELDS, format_line, run_gui, run_headless
 
 __all__ = ["add_subparser"]
@@ -61,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
     fields = tuple(f.strip() for f in args.fields.split(",") if f.strip())
     sets = _parse_sets(args.set)
     rc = 0
-    with Link(args.url) as link:
+    with stop_on_sigterm(), Link(args.url) as link:
         if sets:
             resp = request_params(link, sets, timeout=5.0, client="tauctl monitor")
             if resp is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..lcm_link import stop_on_sigterm
 from ..record import record
 
 __all__ = ["add_subparser"]
@@ -28,8 +29,9 @@ def add_subparser(subparsers) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    st = record(args.out, url=args.url, duration=args.duration, channels=args.channels,
-                overwrite=args.force)
+    with stop_on_sigterm():
+        st = record(args.out, url=args.url, duration=args.duration, channels=args.channels,
+                    overwrite=args.force)
     summary = {"path": st.path, "events": st.events, "bytes": st.bytes,
                "seconds": round(st.seconds, 3), "channels": st.channels,
                "telemetry_drops": st.telemetry_drops}

@@ -38,6 +38,7 @@ def add_subparser(subparsers) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..driver import Driver
+    from ..lcm_link import stop_on_sigterm
 
     def started(d: Driver) -> None:
         if args.json:
@@ -54,7 +55,8 @@ def _run(args: argparse.Namespace) -> int:
     drv = Driver(args.scenario, url=args.url, speed=args.speed, decimation=args.decimation,
                  duration=args.duration, delay_headroom=args.delay_headroom, on_start=started,
                  log=log)
-    summary = drv.run()
+    with stop_on_sigterm():
+        summary = drv.run()
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

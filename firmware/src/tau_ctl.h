@@ -115,6 +115,19 @@ static inline int64_t tau_ctl_smlal(int64_t acc, int32_t a, int32_t b)
 #endif
 }
 
+/* (hi:lo) += a·b on an accumulator held as two separate words (no register pair needed). Exact,
+ * the same as tau_ctl_smlal. */
+static inline void tau_ctl_smlal_w(uint32_t *lo, uint32_t *hi, int32_t a, int32_t b)
+{
+#if defined(__thumb2__) || (defined(__ARM_ARCH) && __ARM_ARCH >= 6 && defined(__arm__))
+    __asm__("smlal %0, %1, %2, %3" : "+r"(*lo), "+r"(*hi) : "r"(a), "r"(b));
+#else
+    uint64_t acc = (((uint64_t)*hi << 32) | *lo) + (uint64_t)((int64_t)a * b);
+    *lo = (uint32_t)acc;
+    *hi = (uint32_t)(acc >> 32);
+#endif
+}
+
 /* a - b saturated to Q31 (QSUB on cores with the DSP extension; same result everywhere). */
 static inline int32_t tau_ctl_qsub(int32_t a, int32_t b)
 {
@@ -201,6 +214,27 @@ static inline int32_t tau_ctl_qadd_flag(int32_t a, int32_t b, uint32_t *flag)
                 : "r"(p), "i"(offsetof(__typeof__(*(p)), f)), "m"(*(p)));                      \
         (v) = (__typeof__(v))(((uint64_t)ld64hi_ << 32) | ld64lo_);                            \
     } while (0)
+/* p->f1 = a, p->f2 = b (adjacent 32-bit members, as for TAU_CTL_LDRD): one STRD. The asm
+ * names all of *p as read and written, so it stays ordered against every access to *p. */
+#define TAU_CTL_STRD(a, b, p, f1, f2)                                                           \
+    do {                                                                                       \
+        TAU_CTL_PAIR_CHECK(p, f1, f2);                                                         \
+        __asm__("strd %1, %2, [%3, %4]"                                                        \
+                : "+m"(*(p))                                                                   \
+                : "r"(a), "r"(b), "r"(p), "i"(offsetof(__typeof__(*(p)), f1)));                \
+    } while (0)
+/* p->f = v for a 64-bit member: one STRD of its two words (any two registers). */
+#define TAU_CTL_ST64(v, p, f)                                                                   \
+    do {                                                                                       \
+        uint64_t st64v_ = (uint64_t)(v);                                                       \
+        (void)sizeof(char[(sizeof((p)->f) == 8u && offsetof(__typeof__(*(p)), f) % 4u == 0u)  \
+                              ? 1                                                              \
+                              : -1]);                                                          \
+        __asm__("strd %1, %2, [%3, %4]"                                                        \
+                : "+m"(*(p))                                                                   \
+                : "r"((uint32_t)st64v_), "r"((uint32_t)(st64v_ >> 32)), "r"(p),                \
+                  "i"(offsetof(__typeof__(*(p)), f)));                                         \
+    } while (0)
 /* a = arr[i], b = arr[i + 1] for an int32_t array (a constant i): one LDRD. */
 #define TAU_CTL_LDRD_IDX(a, b, arr, i)                                                          \
     __asm__("ldrd %0, %1, [%2, %3]"                                                            \
@@ -218,6 +252,12 @@ static inline int32_t tau_ctl_qadd_flag(int32_t a, int32_t b, uint32_t *flag)
         (b) = (p)->f2;                                                                         \
     } while (0)
 #define TAU_CTL_LD64(v, p, f) ((v) = (p)->f)
+#define TAU_CTL_STRD(a, b, p, f1, f2)                                                           \
+    do {                                                                                       \
+        (p)->f1 = (a);                                                                         \
+        (p)->f2 = (b);                                                                         \
+    } while (0)
+#define TAU_CTL_ST64(v, p, f) ((p)->f = (v))
 #endif
 
 /* tau_delay_step() plus the DELAY_FILL status, with the line's fields held in registers across

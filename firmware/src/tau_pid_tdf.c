@@ -8,6 +8,8 @@
 
 #define PEND_FIRST (1u << 31) /* private pending bit: no step since init/reset */
 
+static void gate(tau_pid_tdf_t *c);
+
 /* round(a · b / 2^31) for |a| <= 2^62, 0 <= b < 2^31, from the exact 96-bit product
  * a·b = H·2^32 + L: the result 2H + round(L / 2^31) fits int64 because |a·b| < 2^93. */
 static int64_t mul_i64_q31(int64_t a, uint32_t b)
@@ -124,8 +126,7 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
     c->span = nw.span;
     c->t_base = nw.t_base;
     c->t_lo = nw.t_lo;
-    c->mul = nw.mul;
-    c->sh = nw.sh;
+    c->mul = nw.mul; /* s <= 28: nw.sh is 0 */
     c->base = nw.base;
     c->m_p = m_p;
     c->m_d = m_d;
@@ -134,6 +135,7 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
     c->m_i = m_i;
     c->isum_lim = isum_lim;
     c->ihi = (int32_t)(isum_lim >> 32);
+    c->ihi2 = 2u * (uint32_t)c->ihi;
     c->dsh = dsh;
     c->d_beta = cfg->d_beta;
     c->kb = cfg->kb;
@@ -142,21 +144,24 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
     c->s = (uint32_t)S;
     c->aw = cfg->aw;
     c->bias_lim = (int64_t)1 << (32 + S); /* ±2 output full scales */
-    c->cfg = cfg;
     return TAU_OK;
 }
+
+/* dfilt_b with nothing filtered yet: 0 plus the rounding bias. */
+#define DFILT_BIAS ((int64_t)1 << 30)
 
 static void clear_dynamic(tau_pid_tdf_t *c)
 {
     c->bias = 0;
     c->acc0 = c->acc0_nb;
     c->isum = 0;
-    c->dfilt = 0;
+    c->dfilt_b = DFILT_BIAS;
     c->df = 0;
     c->y_prev = 0;
     c->u_last = 0;
     c->status = 0;
     c->pending = PEND_FIRST;
+    gate(c);
 }
 
 tau_err_t tau_pid_tdf_init(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg, int32_t *buf,
@@ -191,6 +196,8 @@ static int64_t main_terms(const tau_pid_tdf_t *c, int32_t alpha, int32_t df, int
     return (int64_t)alpha * c->m_p + (int64_t)df * c->m_d + (int64_t)alpha_d * c->m_0;
 }
 
+static int32_t last_output(const tau_pid_tdf_t *c);
+
 tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
 {
     if (c == NULL || cfg == NULL) {
@@ -209,10 +216,16 @@ tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
          * the new law gives the last output on the last inputs, with the integral folded in. */
         int dk = (int)tmp.dsh - (int)c->dsh;
         tmp.df = (int32_t)scale_pow2(c->df, dk, INT32_MAX);
-        tmp.dfilt = scale_pow2(c->dfilt, dk, (int64_t)INT32_MAX << 31);
+        if (c->d_beta != TAU_Q31_MAX) {
+            tmp.dfilt_b =
+                scale_pow2(c->dfilt_b - DFILT_BIAS, dk, (int64_t)INT32_MAX << 31) + DFILT_BIAS;
+        } else {
+            /* the filter was off (its state not kept): it restarts from the current df */
+            tmp.dfilt_b = (int64_t)((uint64_t)(int64_t)tmp.df << 31) + DFILT_BIAS;
+        }
         int32_t alpha = tau_delay_tap(&c->delay, 0u);
         int32_t alpha_d = tau_delay_read(&c->delay);
-        int64_t target = (int64_t)c->u_last * ((int64_t)1 << tmp.s);
+        int64_t target = (int64_t)last_output(c) * ((int64_t)1 << tmp.s);
         int64_t bias = target - main_terms(&tmp, alpha, tmp.df, alpha_d);
         if (bias > tmp.bias_lim || bias < -tmp.bias_lim) {
             bias = (bias > 0) ? tmp.bias_lim : -tmp.bias_lim;
@@ -223,6 +236,7 @@ tau_err_t tau_pid_tdf_set_cfg(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
         tmp.pending |= TAU_PID_TDF_STATUS_BUMPLESS;
     }
     tmp.acc0 = tmp.acc0_nb + tmp.bias;
+    gate(&tmp);
     *c = tmp;
     return TAU_OK;
 }
@@ -249,9 +263,9 @@ static __attribute__((noinline)) int64_t isum_clamp(const tau_pid_tdf_t *c, int6
 }
 
 /* True when the new isum's high word is beyond the bound (cheap test; exact clamp follows). */
-static inline bool isum_out(int64_t isum, int32_t ihi)
+static inline bool isum_out(int64_t isum, int32_t ihi, uint32_t ihi2)
 {
-    return (uint32_t)(isum >> 32) + (uint32_t)ihi > 2u * (uint32_t)ihi;
+    return (uint32_t)(isum >> 32) + (uint32_t)ihi > ihi2;
 }
 
 /* The output is outside [u_min, u_max]: clamp, and apply the anti-windup. Returns the clamped
@@ -284,7 +298,7 @@ static __attribute__((noinline)) uint64_t saturated(tau_pid_tdf_t *c, int64_t ac
         c->bias = bias;
         c->acc0 = c->acc0_nb + bias;
     }
-    if (isum_out(isum, c->ihi)) {
+    if (isum_out(isum, c->ihi, c->ihi2)) {
         int64_t cl = isum_clamp(c, isum);
         if (cl != isum) {
             st |= TAU_STATUS_SAT_INT;
@@ -302,7 +316,25 @@ static __attribute__((noinline)) void first_step(tau_pid_tdf_t *c, tau_q31_t y)
     c->pending &= ~PEND_FIRST;
 }
 
-tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+/* df = round(dfilt / 2^31) = dfilt_b >> 31 saturated to Q31, from its two words: the saturating
+ * sum hi + (hi + (lo >> 31)) (QADD on the M4), whose inner add cannot overflow. Bound: df is
+ * round(dfilt / 2^31) (saturated), so the state D = dfilt / 2^31 is within 1/2 of df, or within
+ * 2^(k−1) after set_cfg re-expresses both on a pre-scale 2^k larger (k <= 30), or D = df after
+ * it restarts a filter that was off; each step moves D by β·(dl − df) towards dl, so D stays in
+ * [−2^31 − 2^29, 2^31 + 2^29] and |hi| <= 2^30 + 2^28 + 1. Inside [−2^31, 2^31] (a convex
+ * combination of the inputs and the ±1/2 rounding feedback: the usual case) only the top end
+ * saturates (hi = 2^30, lo = 0 gives INT32_MAX); beyond, the result saturates, never wraps. */
+static inline int32_t filt_out(int64_t dfilt_b)
+{
+    int32_t hi = (int32_t)(uint32_t)((uint64_t)dfilt_b >> 32);
+    uint32_t lo = (uint32_t)(uint64_t)dfilt_b;
+    return tau_ctl_qadd(hi, (int32_t)((uint32_t)hi + (lo >> 31)));
+}
+
+/* Every step the kernels do not take (the first one, one after set_cfg or a step with status
+ * bits, while the line fills, and any step where an intermediate saturates): the whole law
+ * with every check; reopens the gate. */
+static __attribute__((noinline)) int32_t step_full(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
 {
     uint32_t st = c->pending;
     if (st != 0u) {
@@ -327,15 +359,9 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
     int32_t df = dl;
     if (c->d_beta != TAU_Q31_MAX) {
         /* df += β·(d − df), state kept in Q31.31 so there is no dead band. */
-        int64_t f = c->dfilt + (int64_t)TAU_CTL_QSUB(dl, c->df, qf) * c->d_beta;
-        c->dfilt = f;
-        /* f/2^31 stays within [−2^31 − 0.5, 2^31 − 0.5] (a convex combination of the inputs
-         * and the ±0.5 rounding feedback), so only the top can round out of range. */
-        int64_t fr = (f + ((int64_t)1 << 30)) >> 31;
-        if (fr == ((int64_t)1 << 31)) {
-            fr = INT32_MAX;
-        }
-        df = (int32_t)fr;
+        int64_t f = c->dfilt_b + (int64_t)TAU_CTL_QSUB(dl, c->df, qf) * c->d_beta;
+        c->dfilt_b = f;
+        df = filt_out(f);
     }
     c->df = df;
     TAU_CTL_Q_READ(qf);
@@ -349,9 +375,9 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
     acc = add_integral(acc, isum, c->m_i);
     int32_t u;
     if (tau_ctl_in_range(acc, c->span)) {
-        u = tau_ctl_shift(acc, c->mul, c->sh, c->base);
+        u = tau_ctl_shift(acc, c->mul, 0u, c->base);
         isum = tau_ctl_smlal(isum, alpha, c->pk); /* forward Euler: I[n+1] = I[n] − ki·α[n] */
-        if (isum_out(isum, c->ihi)) {
+        if (isum_out(isum, c->ihi, c->ihi2)) {
             int64_t cl = isum_clamp(c, isum);
             if (cl != isum) {
                 st |= TAU_STATUS_SAT_INT;
@@ -366,5 +392,192 @@ tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
     }
     c->u_last = u;
     c->status = st;
+    gate(c);
     return u;
 }
+
+/* The kernels' output left [u_min, u_max]: clamp and anti-windup as in the full step; SAT_OUT
+ * closes the gate. */
+static __attribute__((noinline)) int32_t kernel_saturated(tau_pid_tdf_t *c, int32_t alpha,
+                                                          int64_t acc)
+{
+    uint64_t rs = saturated(c, acc, alpha);
+    int32_t u = (int32_t)(uint32_t)rs;
+    c->u_last = u;
+    c->status = (uint32_t)(rs >> 32);
+    c->step = step_full;
+    return u;
+}
+
+/* The kernels' new integrator sum may be beyond its bound: clamp it as in the full step. */
+static __attribute__((noinline)) int32_t kernel_isum(tau_pid_tdf_t *c, int32_t u, int64_t isum)
+{
+    int64_t cl = isum_clamp(c, isum);
+    c->isum = cl;
+    c->u_last = u;
+    if (cl != isum) {
+        c->status = TAU_STATUS_SAT_INT;
+        c->step = step_full;
+    }
+    return u;
+}
+
+/* a − b in *r; true when the int32 difference overflowed (*r is then the wrapped value). */
+static inline bool sub_ovf(int32_t a, int32_t b, int32_t *r)
+{
+#if defined(__GNUC__)
+    return __builtin_sub_overflow(a, b, r);
+#else
+    int64_t w = (int64_t)a - b;
+    *r = (int32_t)(uint32_t)(uint64_t)w;
+    return w != *r;
+#endif
+}
+
+/* The step while the gate is open (no pending bits, the line valid, the last status 0): the
+ * same law as step_full, specialised at init on the filter (filt: d_beta != TAU_Q31_MAX) and
+ * the derivative pre-scale (dshift: dsh != 0). A saturating α, d, pre-scale or filter
+ * difference (where step_full would saturate and raise SAT_ACC) hands the step to step_full
+ * before anything is written; the saturated output and the integrator bound go to their out-of-
+ * line completions. Otherwise nothing but the state the law updates is written: no fill count,
+ * no status (it is 0 already). */
+static inline __attribute__((always_inline)) int32_t kernel(tau_pid_tdf_t *c, tau_q31_t r,
+                                                            tau_q31_t y, const bool filt,
+                                                            const bool dshift)
+{
+    int32_t alpha, d, y_prev, df;
+    if (sub_ovf(y, r, &alpha)) {
+        return step_full(c, r, y);
+    }
+    TAU_CTL_LDRD(y_prev, df, c, y_prev, df);
+    if (sub_ovf(y, y_prev, &d)) {
+        return step_full(c, r, y);
+    }
+    int32_t dl = d;
+    if (dshift) {
+        uint32_t dsh = c->dsh;
+        dl = (int32_t)((uint32_t)d << dsh);
+        if ((dl >> dsh) != d) {
+            return step_full(c, r, y);
+        }
+    }
+    if (filt) {
+        int32_t e;
+        if (sub_ovf(dl, df, &e)) {
+            return step_full(c, r, y);
+        }
+        int64_t f = c->dfilt_b + (int64_t)e * c->d_beta;
+        TAU_CTL_ST64(f, c, dfilt_b);
+        df = filt_out(f);
+    } else {
+        df = dl;
+    }
+    TAU_CTL_STRD(y, df, c, y_prev, df);
+    int32_t alpha_d;
+    TAU_CTL_DELAY_STEP_VALID(alpha_d, c, delay, alpha);
+    int64_t acc, isum;
+    int32_t m_p, m_d, m_0;
+    uint32_t m_i;
+    acc = c->acc0;
+    TAU_CTL_LDRD(m_p, m_d, c, m_p, m_d);
+    acc += (int64_t)alpha * m_p;
+    acc += (int64_t)df * m_d;
+    TAU_CTL_LDRD(m_0, m_i, c, m_0, m_i);
+    acc += (int64_t)alpha_d * m_0;
+    isum = c->isum;
+    {
+        uint32_t lo = (uint32_t)(uint64_t)isum;
+        int32_t hi = (int32_t)(uint32_t)((uint64_t)isum >> 32);
+        acc += (int64_t)(((uint64_t)lo * m_i) >> 32); /* UMULL */
+        acc += (int64_t)hi * (int32_t)m_i;            /* SMLAL; m_i < 2^31 */
+    }
+    uint64_t span = c->span;
+    if (!tau_ctl_in_range(acc, span)) {
+        return kernel_saturated(c, alpha, acc);
+    }
+    uint32_t mul;
+    int32_t base, pk, ihi;
+    TAU_CTL_LDRD(mul, base, c, mul, base);
+    int32_t u = tau_ctl_shift(acc, mul, 0u, base);
+    TAU_CTL_LDRD(pk, ihi, c, pk, ihi);
+    /* forward Euler: I[n+1] = I[n] − ki·α[n], on the two words */
+    uint32_t ilo = (uint32_t)(uint64_t)isum, ihw = (uint32_t)((uint64_t)isum >> 32);
+    tau_ctl_smlal_w(&ilo, &ihw, alpha, pk);
+    if (ihw + (uint32_t)ihi > c->ihi2) { /* isum_out */
+        return kernel_isum(c, u, (int64_t)(((uint64_t)ihw << 32) | ilo));
+    }
+    TAU_CTL_ST64(((uint64_t)ihw << 32) | ilo, c, isum);
+    return u; /* u_last is not stored: see last_output() */
+}
+
+static __attribute__((noinline)) int32_t kernel_f0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    return kernel(c, r, y, true, false);
+}
+
+static __attribute__((noinline)) int32_t kernel_fs(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    return kernel(c, r, y, true, true);
+}
+
+static __attribute__((noinline)) int32_t kernel_n0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    return kernel(c, r, y, false, false);
+}
+
+static __attribute__((noinline)) int32_t kernel_ns(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    return kernel(c, r, y, false, true);
+}
+
+/* Select the next step: a kernel while nothing is pending, the line is valid and the last
+ * status was 0, else step_full. */
+static void gate(tau_pid_tdf_t *c)
+{
+    if (c->pending != 0u || c->status != 0u || !c->delay.valid) {
+        c->step = step_full;
+    } else if (c->d_beta != TAU_Q31_MAX) {
+        c->step = (c->dsh != 0u) ? kernel_fs : kernel_f0;
+    } else {
+        c->step = (c->dsh != 0u) ? kernel_ns : kernel_n0;
+    }
+}
+
+/* The output of the last step, u[n] (set_cfg's bumpless target). The kernels do not store it:
+ * while the gate is open, the last step ended in range with a plain integrator increment (any
+ * clamp, saturation or bound sets a status bit and closes the gate; init, reset and set_cfg
+ * close it too), so u[n] is the narrowed sum of its terms, recomputed here from the state that
+ * step left: α[n] and α[n−N] in the line, df[n], and Σα before the increment. Otherwise the
+ * step that closed the gate, or step_full, stored it. */
+static int32_t last_output(const tau_pid_tdf_t *c)
+{
+    if (c->step == step_full) {
+        return c->u_last;
+    }
+    int32_t alpha = tau_delay_tap(&c->delay, 0u);
+    int32_t alpha_d = tau_delay_read(&c->delay);
+    int64_t isum = (int64_t)((uint64_t)c->isum - (uint64_t)((int64_t)alpha * c->pk));
+    int64_t acc = tau_ctl_smlal(c->acc0, alpha, c->m_p);
+    acc = tau_ctl_smlal(acc, c->df, c->m_d);
+    acc = tau_ctl_smlal(acc, alpha_d, c->m_0);
+    acc = add_integral(acc, isum, c->m_i);
+    return tau_ctl_shift(acc, c->mul, 0u, c->base);
+}
+
+#if defined(__GNUC__) && defined(__thumb2__)
+/* A tail call through c->step in two instructions; the same as the C form below. */
+typedef char tau_pid_tdf_step_first[(offsetof(tau_pid_tdf_t, step) == 0u) ? 1 : -1];
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+__attribute__((naked)) tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    __asm__("ldr ip, [r0]\n\t"
+            "bx ip");
+}
+#pragma GCC diagnostic pop
+#else
+tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+{
+    return c->step(c, r, y);
+}
+#endif

@@ -544,6 +544,49 @@ static void test_pid_tdf_rejects_bad_configs_with_their_error_codes(void **state
     assert_int_equal(tau_pid_tdf_set_cfg(&c, NULL), TAU_ERR_NULL);
 }
 
+/* Turning the derivative filter on with set_cfg restarts it from the current df (bumpless):
+ * before, it resumed from the state it had when it was turned off, so df jumped, and when that
+ * stale state was large the filter output wrapped around instead of saturating. Here the filter
+ * first settles at df = 2^30, is turned off (df then follows d, driven to -2^31), and turned
+ * on again with beta = 3/4 on a full-scale rise: df must move from -2^31 by 3/4 of the
+ * (saturated) difference, to -2^29 (the stale state would have given 2^30 + 3/4·(2^31 - 1),
+ * wrapped to -1.5·2^30). u = -kd·df with kd = 2^-8 per pre-scaled unit (pre-scale 2^8). */
+static void test_pid_tdf_filter_turned_on_restarts_from_current_derivative(void **state)
+{
+    (void)state;
+    static int32_t buf[4];
+    tau_pid_tdf_cfg_t on = {0};
+    on.kp = gain(0, 28);
+    on.kd = gain(1 << 24, 20); /* 16 per sample: pre-scale 2^(28 - 20), m_d = -2^24 at s = 28 */
+    on.ki = gain(0, 28);
+    on.k0 = gain(0, 28);
+    on.u_min = INT32_MIN;
+    on.u_max = INT32_MAX;
+    on.d_beta = 3 << 29; /* 3/4 */
+    on.aw = TAU_PID_TDF_AW_CONDITIONAL;
+    tau_pid_tdf_cfg_t off = on;
+    off.d_beta = TAU_Q31_MAX;
+    tau_pid_tdf_t c;
+    assert_int_equal(tau_pid_tdf_init(&c, &on, buf, 4), TAU_OK);
+    int32_t y = 0, u = 0;
+    for (int n = 0; n < 60; n++) { /* d = 2^22, pre-scaled 2^30: df settles at 2^30 */
+        u = tau_pid_tdf_step(&c, 0, y);
+        y += 1 << 22;
+    }
+    assert_int_equal(u, -(1 << 26)); /* -df / 16 */
+    assert_int_equal(tau_pid_tdf_set_cfg(&c, &off), TAU_OK);
+    y -= 1 << 30; /* d = -2^30 + ..., pre-scaled beyond -2^31: saturates */
+    u = tau_pid_tdf_step(&c, 0, y);
+    assert_int_equal(u, 1 << 27); /* df = -2^31 */
+    assert_int_equal(tau_pid_tdf_set_cfg(&c, &on), TAU_OK);
+    y += 1 << 30; /* pre-scaled d saturates at 2^31 - 1 */
+    u = tau_pid_tdf_step(&c, 0, y);
+    /* df = -2^31 + 3/4·(2^31 - 1 + 2^31), the difference saturated to 2^31 - 1 first */
+    double df = -2147483648.0 + 0.75 * 2147483647.0;
+    assert_true(fabs((double)u - (-df / 16.0)) <= 1.0);
+    assert_true(c.status & TAU_STATUS_SAT_ACC);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -559,6 +602,7 @@ int main(void)
         cmocka_unit_test(test_pid_tdf_derivative_on_measurement_has_no_setpoint_kick),
         cmocka_unit_test(test_pid_tdf_extreme_inputs_never_overflow),
         cmocka_unit_test(test_pid_tdf_rejects_bad_configs_with_their_error_codes),
+        cmocka_unit_test(test_pid_tdf_filter_turned_on_restarts_from_current_derivative),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

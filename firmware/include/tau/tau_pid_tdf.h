@@ -80,32 +80,39 @@ typedef struct {
     uint8_t aw;         /* TAU_PID_TDF_AW_CONDITIONAL or TAU_PID_TDF_AW_BACKCALC */
 } tau_pid_tdf_cfg_t;
 
-/* State. Fields are private; read `status` only. */
-typedef struct {
-    const tau_pid_tdf_cfg_t *cfg;
+/* State. Fields are private; read `status` only. The kernels' constants and state come first,
+ * in LDRD pairs for the Cortex-M4 (firmware/src/tau_ctl.h). */
+typedef struct tau_pid_tdf_state {
+    /* the step the next call runs (a kernel while its gate is open, else the full step) */
+    int32_t (*step)(struct tau_pid_tdf_state *c, int32_t r, int32_t y);
+    tau_q31_t y_prev;
+    tau_q31_t df;          /* filtered, pre-scaled derivative of the last step */
     int64_t acc0;          /* accumulator start: rounding, clamp offset and the bias part of I */
-    uint64_t span;         /* output in range iff acc < span (unsigned) */
-    int64_t t_base, t_lo;  /* slow path */
-    uint32_t mul, sh;      /* narrowing */
-    int32_t base;
-    int32_t m_p, m_d, m_0; /* −(kp+K0), −kd, K0 mantissas */
-    int32_t pk;            /* ±2^k: integrator increment factor (sign of −ki) */
+    int32_t m_p, m_d;      /* −(kp+K0), −kd mantissas */
+    int32_t m_0;           /* K0 mantissa */
     uint32_t m_i;          /* |ki| mantissa, normalised to [2^30, 2^31) (or denormalised) */
+    int64_t isum;          /* Σ α·2^k (exact) */
+    int64_t dfilt_b;       /* derivative filter state, Q31.31 of the pre-scaled d, plus 2^30
+                              (the rounding bias, so that df = dfilt_b >> 31) */
+    uint64_t span;         /* output in range iff acc < span (unsigned) */
+    uint32_t mul;          /* narrowing (s <= 28: no shift) */
+    int32_t base;
+    int32_t pk;            /* ±2^k: integrator increment factor (sign of −ki) */
     int32_t ihi;           /* integrator bound, high word */
+    uint32_t ihi2;         /* 2·ihi */
+    tau_q31_t d_beta;
     uint32_t dsh;          /* derivative pre-scale s − s_d */
-    tau_q31_t d_beta, kb;
-    tau_q31_t u_min, u_max;
-    uint32_t s;            /* common shift */
-    uint8_t aw;
+    tau_q31_t u_last;      /* output of the last step when it was not a kernel step (the
+                              bumpless target, see last_output() in the .c) */
+    int64_t t_base, t_lo;  /* slow path */
     int64_t acc0_nb;       /* acc0 without the bias */
     int64_t bias;          /* constant part of the integral term [2^-s output LSB] */
     int64_t bias_lim;
-    int64_t isum;          /* Σ α·2^k (exact) */
     int64_t isum_lim;
-    int64_t dfilt;         /* derivative filter state, Q31.31 of the pre-scaled d */
-    tau_q31_t df;          /* filtered, pre-scaled derivative of the last step */
-    tau_q31_t y_prev;
-    tau_q31_t u_last;      /* output of the last step (bumpless target) */
+    tau_q31_t kb;
+    tau_q31_t u_min, u_max;
+    uint32_t s;            /* common shift */
+    uint8_t aw;
     tau_delay_t delay;
     uint32_t status;
     uint32_t pending;      /* bits for the next step: first-step and BUMPLESS/SAT_INT */

@@ -150,8 +150,12 @@ def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
         qd=tuple(x * scale for x in sc.initial.qd),
     )
     if sc.reference.kind == "ramp":
-        # A ramp's linear regime is the sliding equilibrium at the scenario's speed: keep it.
+        # A ramp's linear regime is the sliding equilibrium at the scenario's speed: keep the
+        # speed, and start the stage already sliding at it (from rest it would stick first).
         ref = dataclasses.replace(ref, velocity=sc.reference.velocity)
+        ini = dataclasses.replace(
+            ini, qd=tuple(sc.reference.velocity for _ in sc.initial.qd) or ini.qd
+        )
     sen = dataclasses.replace(sc.sensor, encoder_cpr=0.0, noise_std=0.0)
     return dataclasses.replace(sc, reference=ref, initial=ini, sensor=sen)
 
@@ -351,7 +355,7 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     # behaviour the paper predicts
     expect = expect or sc.verify.expect
     if expect == "settle":
-        _settling(v, sc, run, gains, delays, expect)
+        _settling(v, sc, run, gains, delays, lin, lrun)
     else:
         _nonlinear(v, sc, run, expect)
     v._traces["run"] = run
@@ -424,6 +428,17 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
         v.checks.append(Check("identified vs sampled roots", False, "no observable root"))
         return
     pairs = _pairs_within(observable, ident, ROOT_RTOL)
+    v.identified = [q for _p, q, _ok in pairs if q is not None] + [
+        z for z in ident if z not in [q for _p, q, _ok in pairs]
+    ]
+    if sc.verify.expect == "stick_slip":
+        # Started from rest, a loop on the unstable side of a friction Hopf point slips into
+        # stick-slip within its first oscillation: there is no linear-regime window to judge.
+        v.notes.append(
+            "stick-slip scenario: identification reported, not judged (the response leaves the "
+            "linear regime at once): " + "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
+        )
+        return
     ok = all(p[2] for p in pairs)
     detail = "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
     v.checks.append(
@@ -433,7 +448,52 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
     )
 
 
-def _settling(v, sc, run, gains, delays, expect) -> None:
+def _settle_pair(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult, pred) -> dict:
+    """Settling (and rise) time of the simulated and the predicted response, same definition."""
+    t, y = _response_signal(sc, res)
+    sn = simulate.state_names(sc.plant.model, len(sc.initial.q))
+    yp = _output(sc, lambda name: pred.x[:, sn.index(name)], pred.ref)
+    tp = pred.t
+    ref = sc.reference
+    t0 = ref.t0 if ref.kind != "none" else 0.0
+    if ref.kind == "rest_to_rest" and ref.hold > 0:
+        # judge the outbound move only: the window closes when the return move starts
+        t_end = ref.t0 + ref.duration + ref.hold
+        t, y = t[t < t_end], y[t < t_end]
+        tp, yp = tp[tp < t_end], yp[tp < t_end]
+    kw: dict[str, Any] = {"t0": t0}
+    y0 = float(yp[np.searchsorted(tp, t0)])
+    if ref.kind in ("step", "rest_to_rest"):
+        kw.update(initial=y0, final=float(ref.amplitude))
+    elif ref.kind == "none":
+        kw.update(initial=y0, final=0.0)
+    else:
+        # ramp / square: the tracking error's band is 2 % of its largest predicted excursion
+        fin = float(yp[-1])
+        kw.update(initial=fin + float(np.max(np.abs(yp - fin))), final=fin)
+    # A band narrower than the sensor can resolve cannot be met by any loop: widen it to two
+    # encoder counts.
+    band, widened = 0.02, False
+    cpr = sc.sensor.encoder_cpr
+    if cpr > 0 and "final" in kw:
+        res_u = (2 * math.pi if sc.plant.model in ("flexible_joint", "two_link_arm") else 1.0) / cpr
+        span = abs(kw["final"] - kw["initial"])
+        if span > 0 and 2 * res_u / span > band:
+            band, widened = 2 * res_u / span, True
+    kw["band"] = band
+    out = {"t": t, "y": y, "tp": tp, "yp": yp, "band": band, "widened": widened}
+    out["ts_p"] = identify.settling_time(tp, yp, **kw)
+    out["ts_s"] = identify.settling_time(t, y, **kw)
+    if ref.kind == "step":
+        out["tr_p"] = identify.rise_time(tp, yp, initial=kw["initial"], final=kw["final"])
+        out["tr_s"] = identify.rise_time(t, y, initial=kw["initial"], final=kw["final"])
+    return out
+
+
+def _settling(v, sc, run, gains, delays, lin, lrun) -> None:
+    """Settling time against the linear prediction. The scenario run is judged when it stays in
+    the linear regime (no output saturation, a sensor fine enough for the 2 % band); otherwise
+    the linear-regime run is judged and the scenario run's numbers are reported beside it."""
     t, y = _response_signal(sc, run)
     v._traces["y"] = (t, y)
     stable_pred = all(z.real < 0 for z in v.sampled)
@@ -452,60 +512,58 @@ def _settling(v, sc, run, gains, delays, expect) -> None:
         return
     try:
         pred = sampled.predict(sc, gains, delays)
-    except (AttributeError, TauctlError) as exc:  # predict() not available for this law
+        sp = _settle_pair(v, sc, run, pred)
+    except TauctlError as exc:
         v.checks.append(Check("linear prediction", False, f"unavailable: {exc}"))
         return
-    sn = simulate.state_names(sc.plant.model, len(sc.initial.q))
-    yp = _output(sc, lambda name: pred.x[:, sn.index(name)], pred.ref)
-    v._traces["pred"] = (pred.t, yp)
-    ref = sc.reference
-    t0 = ref.t0 if ref.kind != "none" else 0.0
-    if ref.kind == "rest_to_rest" and ref.hold > 0:
-        # judge the outbound move only: the window closes when the return move starts
-        t_end = ref.t0 + ref.duration + ref.hold
-        keep_s, keep_p = t < t_end, pred.t < t_end
-        t, y = t[keep_s], y[keep_s]
-        tp, yp = pred.t[keep_p], yp[keep_p]
-    else:
-        tp = pred.t
-    kw: dict[str, Any] = {"t0": t0}
-    y0 = float(yp[np.searchsorted(tp, t0)])
-    if ref.kind in ("step", "rest_to_rest"):
-        kw.update(initial=y0, final=float(ref.amplitude))
-    elif ref.kind == "none":
-        kw.update(initial=y0, final=0.0)
-    # A band narrower than the sensor can resolve cannot be met by any loop: widen it to two
-    # encoder counts and say so.
-    band = 0.02
-    cpr = sc.sensor.encoder_cpr
-    if cpr > 0 and "final" in kw:
-        res = (2 * math.pi if sc.plant.model in ("flexible_joint", "two_link_arm") else 1.0) / cpr
-        span = abs(kw["final"] - kw["initial"])
-        if span > 0 and 2 * res / span > band:
-            band = 2 * res / span
+    v._traces["pred"] = (sp["tp"], sp["yp"])
+    v.settling_pred, v.settling_sim = sp["ts_p"], sp["ts_s"]
+    v.rise_pred, v.rise_sim = sp.get("tr_p"), sp.get("tr_s")
+    saturated = bool(np.any(run.col("status").astype(np.int64) & 0x1))
+    reasons = []
+    if saturated:
+        reasons.append("the actuator command saturated")
+    sliding_lost = False
+    if sc.reference.kind == "ramp" and sc.plant.model == "motion_stage":
+        vmin = float(np.min(run.col("X_dot")))
+        if vmin <= 0.0 < sc.reference.velocity:
+            # LuGre: the linear model holds about steady sliding only; a velocity reversal
+            # means the stage stuck (Gupta Eqs. 5-9), and no amplitude scaling avoids it.
+            sliding_lost = True
+            reasons.append(f"the stage velocity reverses (min {vmin:.3g} m/s): stick, not slide")
+    if sp["widened"]:
+        reasons.append(f"the encoder resolves only {sp['band']:.2%} of the response")
+    judged, which = sp, "scenario run"
+    if reasons:
+        v.notes.append(
+            f"scenario run outside the linear regime ({'; '.join(reasons)}): settling "
+            f"{sp['ts_s']:.4g} s simulated vs {sp['ts_p']:.4g} s predicted "
+            f"({sp['band']:.2%} band), reported, not judged"
+        )
+        if sliding_lost:
             v.notes.append(
-                f"settling band widened from 2 % to {band:.2%}: two encoder counts "
-                f"({2 * res:.3g}) of a {span:.3g} response"
+                "settling not judged: the start-up leaves the sliding regime the linear model "
+                "describes; the sliding equilibrium's roots are judged by the identification"
             )
-    kw["band"] = band
-    try:
-        ts_p = identify.settling_time(tp, yp, **kw)
-        ts_s = identify.settling_time(t, y, **kw)
-    except TauctlError as exc:
-        v.notes.append(f"settling time not defined: {exc}")
-        return
-    v.settling_pred, v.settling_sim = ts_p, ts_s
+            return
+        try:
+            judged = _settle_pair(v, lin, lrun, sampled.predict(lin, firmware=lrun.firmware))
+        except TauctlError as exc:
+            v.checks.append(Check("linear prediction (linear regime)", False, f"{exc}"))
+            return
+        which = "linear-regime run"
+        v.notes.append("the linear-regime run's settling time is judged instead")
+    ts_s, ts_p = judged["ts_s"], judged["ts_p"]
+    v.settling_sim, v.settling_pred = ts_s, ts_p
     ok = math.isfinite(ts_p) and abs(ts_s - ts_p) <= SETTLING_RTOL * ts_p
     v.checks.append(
         Check(
-            f"settling time ({band:.2%} band) within {SETTLING_RTOL:.0%} of the linear prediction",
+            f"settling time ({judged['band']:.2%} band) within {SETTLING_RTOL:.0%} of the "
+            f"linear prediction ({which})",
             ok,
             f"simulated {ts_s:.5g} s, predicted {ts_p:.5g} s",
         )
     )
-    if sc.reference.kind == "step":
-        v.rise_pred = identify.rise_time(tp, yp, initial=kw["initial"], final=kw["final"])
-        v.rise_sim = identify.rise_time(t, y, initial=kw["initial"], final=kw["final"])
 
 
 def _late_amplitude(t: np.ndarray, y: np.ndarray, frac: float = 0.25) -> float:

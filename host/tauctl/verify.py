@@ -240,14 +240,14 @@ _DELAY_FIELDS = {
 }
 
 
-def _with_firmware_delays(sc: Scenario, delays: dict | None) -> Scenario:
-    """The scenario with each controller delay replaced by the firmware's N Ts."""
-    if not delays:
-        return sc
+def _rate_equivalent(sc: Scenario) -> Scenario:
+    """The analysed loop with every controller delay lengthened by Ts/2, the most an integer
+    delay line of round(tau fs) samples can add; closed_loop(sampling_delay=True) then adds the
+    computation delay and the ZOH's Ts/2. Its roots show how far the rate alone may move the
+    spectrum; a firmware delay other than the analysed one moves it further and fails."""
     p = dict(sc.controller.params)
     for key in _DELAY_FIELDS.get(sc.controller.kind, ()):
-        if key in delays:
-            p[key] = delays[key] * sc.loop.period
+        p[key] = p[key] + 0.5 * sc.loop.period
     return dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, params=p))
 
 
@@ -300,14 +300,12 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
         "delays": fw.get("delays", {}),
     }
 
-    # (a) continuous, and the sampling-equivalent continuous loop for the bound: the firmware's
-    # integer delays N Ts plus the computation delay and the ZOH's Ts/2
+    # (a) continuous, and the rate-equivalent continuous loop for the bound
     spec_c = spectrum.rightmost_roots(models.closed_loop(sc), count=N_ROOTS)
     v.continuous = [r.value for r in spec_c.roots]
     v.continuous_mult = [r.multiplicity for r in spec_c.roots]
-    sc_fw = _with_firmware_delays(sc, delays)
     spec_e = spectrum.rightmost_roots(
-        models.closed_loop(sc_fw, sampling_delay=True), count=N_ROOTS + 4
+        models.closed_loop(_rate_equivalent(sc), sampling_delay=True), count=N_ROOTS + 4
     )
     v.equivalent = [r.value for r in spec_e.roots]
 

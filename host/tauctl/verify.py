@@ -12,8 +12,9 @@ For each closed-loop scenario (docs/verification.md has the method and the toler
     linear model's prediction of the same response.
 
 Pass/fail: identified vs sampled roots within 1 % in real and in imaginary part; sampled vs
-continuous within the bound ``2 |s_eq - s_c| + 0.005 |s_c|`` where s_eq are the roots of the
-continuous loop with the sampling-equivalent delay (computation delay + Ts/2) added, which is how
+continuous within the bound ``BOUND_FACTOR |s_eq - s_c| + 0.005 |s_c|`` where s_eq are the roots of
+the continuous loop with the sampling-equivalent delay added (computation delay + Ts/2 of ZOH +
+Ts/2 of delay-line rounding), which is how
 far sampling at this rate is expected to move them (Åström & Wittenmark, Computer-Controlled
 Systems, Sec. 7.2: a ZOH acts like a delay of Ts/2 below Nyquist); settling time within 5 % of the
 linear prediction. Scenarios the papers predict to be unstable or to oscillate are checked for
@@ -48,6 +49,9 @@ __all__ = [
 ROOT_RTOL = 0.01  # identified vs sampled roots, real and imaginary part (issue 6)
 SETTLING_RTOL = 0.05  # settling time vs the linear prediction (issue 6)
 LINEAR_SCALE = 0.01  # amplitude factor of the linear-regime run
+# The sampled loop differs from the continuous one by the sampling-equivalent delay to first
+# order; 25 % on top covers the second-order difference between a ZOH and a pure delay.
+BOUND_FACTOR = 1.25
 N_ROOTS = 8  # rightmost roots reported
 
 
@@ -328,7 +332,7 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
         if ps is None or pe is None:
             rows.append((math.inf, 0.0, pc, ps, m))
             continue
-        bound = 2 * abs(pe - pc) + 0.005 * abs(pc)
+        bound = BOUND_FACTOR * abs(pe - pc) + 0.005 * abs(pc)
         rows.append((abs(ps - pc), bound, pc, ps, m))
     ok = bool(rows) and all(d <= b for d, b, *_ in rows)
     detail = "; ".join(

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .report import Report  # noqa: E402
-from .verify import ROOT_RTOL, SETTLING_RTOL, ScenarioVerdict  # noqa: E402
+from .verify import BOUND_FACTOR, ROOT_RTOL, SETTLING_RTOL, ScenarioVerdict  # noqa: E402
 
 __all__ = ["write_report"]
 
@@ -25,7 +25,7 @@ def write_report(
     r.paragraph(
         f"{len(verdicts)} scenarios, {len(verdicts) - n_fail} passed, {n_fail} failed, "
         f"{wall:.1f} s wall time. Tolerances: identified vs sampled roots ±{ROOT_RTOL:.0%} in real "
-        f"and imaginary part (linear regime); sampled vs continuous within 2|s_eq − s_c| + "
+        f"and imaginary part (linear regime); sampled vs continuous within {BOUND_FACTOR}|s_eq − s_c| + "
         f"0.5 %|s_c| (s_eq: the continuous loop with the sampling-equivalent delay); settling time "
         f"within {SETTLING_RTOL:.0%} of the linear prediction. Method: docs/verification.md."
     )

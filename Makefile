@@ -72,7 +72,7 @@ GEN_C :=
 -include mk/*.mk
 -include $(wildcard $(BUILD)/*/tests/*.d $(BUILD)/*/simtests/*.d)
 
-.PHONY: help setup native firmware test ctest ctest-asan pytest coverage bench verify clean gen-c lint
+.PHONY: help setup native firmware test ctest ctest-asan pytest coverage bench clean gen-c lint
 
 ## help: list the targets
 help:

@@ -1,0 +1,85 @@
+"""tauctl verify: passes on shipped scenarios, fails (exit 1, naming the mismatch) on a wrong one.
+
+The full set of shipped scenarios runs in `make verify` (about 30 s); here a fast subset runs,
+plus a deliberately wrong scenario whose firmware delay line is 6 samples shorter than the delay
+the analysis assumes (loop.delay_compensation = 6 on a loop whose own latency is 2 samples).
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+from tauctl import cli, scenario, verify
+
+ROOT = Path(__file__).resolve().parents[2]
+SCN = ROOT / "scenarios"
+
+
+@pytest.mark.parametrize(
+    "name", ["szaksz2021-pd-stable", "araujo2021-tc1-k", "ochoa2019-pr-table1-sigma6"]
+)
+def test_verify_passes_on_shipped_scenario(name):
+    v = verify.verify_scenario(scenario.load(SCN / f"{name}.toml"))
+    assert v.passed, [c for c in v.checks if not c.passed]
+    names = [c.name for c in v.checks]
+    assert any("sampled vs continuous" in n for n in names)
+    assert any("identified vs sampled" in n for n in names)
+    assert any("settling time" in n for n in names)
+    # the identified dominant root is the sampled one to 1 % (the check's own tolerance)
+    s1 = v.sampled[0]
+    best = min(v.identified, key=lambda z: abs(z - s1))
+    assert abs(best.real - s1.real) <= 0.01 * abs(s1.real)
+    assert abs(best.imag - s1.imag) <= 0.01 * abs(s1.imag) + 1e-9
+
+
+def test_verify_checks_hopf_amplitude_on_the_limit_cycle_scenario():
+    # Szaksz-Stepan Eq. (48) at 1.01 kp_cr; the check compares at the sampled loop's kp_cr
+    v = verify.verify_scenario(scenario.load(SCN / "szaksz2021-pd-hopf.toml"))
+    hopf = [c for c in v.checks if "Hopf" in c.name]
+    assert len(hopf) == 1 and hopf[0].passed, hopf
+    a_sim, a_pred = v._traces["hopf"]
+    assert abs(a_sim - a_pred) <= 0.02 * a_pred
+
+
+def _wrong(tmp_path: Path) -> Path:
+    text = (SCN / "szaksz2021-pd-stable.toml").read_text()
+    text = text.replace('name = "szaksz2021-pd-stable"', 'name = "wrong-firmware-delay"')
+    text = text.replace(
+        "computation_delay = true", "computation_delay = true\ndelay_compensation = 6", 1
+    )
+    assert "delay_compensation = 6" in text
+    p = tmp_path / "wrong.toml"
+    p.write_text(text)
+    return p
+
+
+def test_verify_fails_with_exit_1_naming_the_mismatch_on_a_wrong_firmware_delay(tmp_path, capsys):
+    rc = cli.main(["verify", str(_wrong(tmp_path)), "--json"])
+    assert rc == 1
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["passed"] is False
+    failed = [c["name"] for c in out["scenarios"][0]["checks"] if not c["passed"]]
+    assert failed == ["sampled vs continuous (rate-derived bound)"]
+    assert "FAIL wrong-firmware-delay: sampled vs continuous" in cap.err
+
+
+def test_verify_writes_markdown_and_html_report(tmp_path, capsys):
+    rc = cli.main(["verify", str(SCN / "araujo2021-tc1-k.toml"), "--report", str(tmp_path / "r")])
+    assert rc == 0
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "araujo2021-tc1-k" in md and "| check | result | numbers |" in md
+    assert (tmp_path / "r" / "araujo2021-tc1-k-roots.png").stat().st_size > 1000
+    html = (tmp_path / "r" / "report.html").read_text()
+    assert "data:image/png;base64," in html
+    assert "verify: 1 passed, 0 failed" in capsys.readouterr().out
+
+
+def test_verify_rejects_an_invalid_scenario_before_running_any(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        (SCN / "szaksz2021-pd-stable.toml").read_text().replace("tau = 0.01", "tau = -1.0")
+    )
+    rc = cli.main(["verify", str(SCN / "araujo2021-tc1-k.toml"), str(bad)])
+    assert rc == 2
+    assert "controller.tau" in capsys.readouterr().err

@@ -141,7 +141,7 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
     c->kb = cfg->kb;
     c->u_min = cfg->u_min;
     c->u_max = cfg->u_max;
-    c->s = (uint32_t)S;
+    c->s = (uint8_t)S;
     c->aw = cfg->aw;
     c->bias_lim = (int64_t)1 << (32 + S); /* ±2 output full scales */
     return TAU_OK;

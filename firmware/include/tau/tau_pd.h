@@ -70,9 +70,9 @@ typedef struct {
     int64_t t_lo;      /* slow path: below −Q iff accumulator < t_lo */
     uint32_t recip;    /* tanh: 2^(31+r)/Q, in [2^31, 2^32) */
     uint32_t recip_sh; /* tanh: s + r */
+    uint32_t status;   /* TAU_STATUS_* of the last step */
     uint8_t sat;
     tau_delay_t delay;
-    uint32_t status;   /* TAU_STATUS_* of the last step */
 } tau_pd_t;
 
 /* Initialise over the caller-owned delay buffer buf[capacity] (power of two). History is 0.

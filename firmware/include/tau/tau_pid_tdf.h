@@ -111,11 +111,11 @@ typedef struct tau_pid_tdf_state {
     int64_t isum_lim;
     tau_q31_t kb;
     tau_q31_t u_min, u_max;
-    uint32_t s;            /* common shift */
-    uint8_t aw;
-    tau_delay_t delay;
     uint32_t status;
     uint32_t pending;      /* bits for the next step: first-step and BUMPLESS/SAT_INT */
+    uint8_t s;             /* common shift (<= TAU_PID_TDF_SHIFT_MAX) */
+    uint8_t aw;
+    tau_delay_t delay;
 } tau_pid_tdf_t;
 
 /* Initialise over the caller-owned delay buffer buf[capacity] (power of two). Integrator,

@@ -62,23 +62,22 @@ typedef struct {
 typedef struct {
     int64_t acc0;                      /* accumulator start (rounding and clamp offset) */
     uint64_t span;                     /* in range iff acc < span (unsigned) */
+    int64_t t_base, t_lo;              /* slow path: true accumulator and lower threshold */
     uint32_t mul, sh;                  /* narrowing */
     int32_t base;
-    uint8_t gate;                      /* 1: the next step may take the Eq. (42) kernel (see
-                                          tau_pr.c); 0: the generic step */
-    uint8_t fast;                      /* 1: the Eq. (42) shape (see tau_pr.c) */
-    uint8_t n_states, n_del;
     int32_t r0;                        /* d_m[0], next to k_m[0] for the kernel's LDRD */
     int32_t k_m[TAU_PR_MAX_STATES];    /* instantaneous mantissas at the common shift */
     int32_t d_m[TAU_PR_MAX_DELAYED];   /* delayed-term mantissas */
     uint32_t d_tap[TAU_PR_MAX_DELAYED];
-    int64_t t_base, t_lo;              /* slow path: true accumulator and lower threshold */
     tau_q31_t u_min, u_max;
+    uint32_t status;
+    uint8_t gate;                      /* 1: the next step may take the Eq. (42) kernel (see
+                                          tau_pr.c); 0: the generic step */
+    uint8_t fast;                      /* 1: the Eq. (42) shape (see tau_pr.c) */
+    uint8_t n_states, n_del, n_lines;
     uint8_t d_line[TAU_PR_MAX_DELAYED];
     uint8_t line_src[TAU_PR_MAX_DELAYED];
-    uint8_t n_lines;
     tau_delay_t line[TAU_PR_MAX_DELAYED];
-    uint32_t status;
 } tau_pr_t;
 
 /* Number of delay lines cfg needs (distinct delayed states), or 0 for an invalid cfg. */

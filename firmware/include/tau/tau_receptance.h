@@ -51,20 +51,20 @@ typedef struct tau_receptance_state {
                     int32_t u_ff);
     int64_t acc0;    /* path accumulator start (rounding and Q31-saturation offset) */
     uint64_t span;   /* path sum in the Q31 range iff acc < span (unsigned) */
+    int64_t t_base, t_lo;
+    int64_t acc_g;   /* the g path sum handed to the generic step */
     uint32_t mul, sh;
     int32_t base;
     uint32_t tsh;    /* path sums in Q31 iff (acc >> 32) >> tsh == 0 for both (see the .c) */
-    uint8_t n;
-    uint8_t nosat;   /* 1: no input can saturate a path sum (see the .c) */
     tau_q31_t u_min;
     uint32_t u_range; /* u_max − u_min */
     int32_t mf[TAU_RECEPTANCE_MAX_COORDS];
     int32_t mg[TAU_RECEPTANCE_MAX_COORDS];
-    int64_t t_base, t_lo;
-    int64_t acc_g;   /* the g path sum handed to the generic step */
     tau_q31_t u_max;
-    tau_delay_t line_f, line_g;
     uint32_t status;
+    uint8_t n;
+    uint8_t nosat;   /* 1: no input can saturate a path sum (see the .c) */
+    tau_delay_t line_f, line_g;
 } tau_receptance_t;
 
 /* Initialise over two caller-owned lines (power-of-two capacities). History is 0.

@@ -52,6 +52,7 @@ LINEAR_SCALE = 0.01  # amplitude factor of the linear-regime run
 # The sampled loop differs from the continuous one by the sampling-equivalent delay to first
 # order; 25 % on top covers the second-order difference between a ZOH and a pure delay.
 BOUND_FACTOR = 1.25
+HOPF_SWEEP = (1.02, 1.05, 1.1, 1.2)  # Kp / Kp_cr of the gap-vs-kp statement
 N_ROOTS = 8  # rightmost roots reported
 
 
@@ -622,6 +623,26 @@ def _hopf_check(v: ScenarioVerdict, sc: Scenario, run, t, y) -> None:
         )
     )
     v._traces["hopf"] = (a_sim, a_pred)
+    # How the gap grows with kp: the same comparison further past the bifurcation.
+    sweep = []
+    for f in HOPF_SWEEP:
+        kp = f * kpcr_s
+        c2 = dataclasses.replace(sc.controller, params={**sc.controller.params, "kp": kp})
+        r2 = simulate.simulate(dataclasses.replace(sc, controller=c2))
+        t2, y2 = _response_signal(sc, r2)
+        a_s = _late_amplitude(t2, y2) if not r2.diverged else math.inf
+        a_p = float(pd_hopf_amplitude(h_s, float(r2.firmware["physical_gains"]["kp"]) * to_dl)[0])
+        sweep.append((f, a_s, a_p, (a_s - a_p) / a_p))
+    v._traces["hopf_sweep"] = sweep
+    v.notes.append(
+        "Hopf gap vs kp (Kp/Kp_cr: simulated / predicted A1): "
+        + "; ".join(
+            f"{f:.2f}: {a:.4g} / {b:.4g} m ({e:+.1%})"
+            if math.isfinite(a)
+            else f"{f:.2f}: the run left the small cycle (diverged) / {b:.4g} m"
+            for f, a, b, e in sweep
+        )
+    )
 
 
 def _nonlinear(v: ScenarioVerdict, sc: Scenario, run: simulate.SimResult, expect: str) -> None:

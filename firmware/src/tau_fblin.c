@@ -5,6 +5,8 @@
 #include <stddef.h>
 
 #include "tau/tau_trig.h"
+#include "tau_ctl.h"
+#include "tau_trig_impl.h"
 
 /* One accumulation group: every gain has the same shift s in [1, TAU_FBLIN_SHIFT_MAX] and the
  * mantissa magnitudes sum to at most TAU_FBLIN_MANT_SUM_MAX, so that the sum of products with
@@ -64,6 +66,11 @@ tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg)
         return err;
     }
     f->cfg = cfg;
+    const int8_t sh[4] = {cfg->ang.s, cfg->z3_x3.s, cfg->z4_x4.s, cfg->v_u.s};
+    for (int g = 0; g < 4; g++) { /* s in [1, 32] (checked) */
+        f->grp[g].rnd = (uint32_t)1 << (sh[g] - 1);
+        f->grp[g].mul = (uint32_t)(((uint64_t)1 << 32) >> sh[g]);
+    }
     tau_fblin_reset(f);
     return TAU_OK;
 }
@@ -86,15 +93,23 @@ void tau_fblin_reset(tau_fblin_t *f)
  * <= 250 instructions): 32-bit operations wherever the range allows, one 64-bit
  * multiply-accumulate per term, and a narrowing that needs only 32-bit shifts. */
 
-/* a + b saturated to Q31; ORs TAU_STATUS_SAT_ACC | bit into *st when it clamps. */
+/* a + b saturated to Q31; ORs TAU_STATUS_SAT_ACC | bit into *st when it clamps. The overflow
+ * test is the V flag of the add (ADDS + BVS on the M4). */
 static inline int32_t add_sat(int32_t a, int32_t b, uint32_t *st, uint32_t bit)
 {
-    uint32_t r = (uint32_t)a + (uint32_t)b;
-    if ((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) {
+    int32_t r;
+#if defined(__GNUC__)
+    bool ovf = __builtin_add_overflow(a, b, &r);
+#else
+    uint32_t w = (uint32_t)a + (uint32_t)b;
+    bool ovf = ((((uint32_t)a ^ w) & ((uint32_t)b ^ w)) >> 31) != 0u;
+    r = (int32_t)w;
+#endif
+    if (ovf) {
         *st |= TAU_STATUS_SAT_ACC | bit;
-        return (a < 0) ? INT32_MIN : INT32_MAX;
+        r = (a < 0) ? INT32_MIN : INT32_MAX;
     }
-    return (int32_t)r;
+    return r;
 }
 
 /* 32 x 32 -> 64 signed multiply (-accumulate). Plain C everywhere; on Thumb-2 with GCC/Clang the
@@ -140,57 +155,94 @@ static inline int32_t mulhi(int32_t a, int32_t b)
 #endif
 }
 
-/* round(acc * 2^-s) half up for s in [1, 32], saturated to Q31 (ORs TAU_STATUS_SAT_ACC | bit).
- * |acc| <= 2^62. With a = acc + 2^(s-1) = hi:lo, the result fits iff a >> (s + 31), which is
- * hi >> (s - 1), is 0 or -1; it is then (lo >> s) | (hi << (32 - s)): no 64-bit shifts. */
-static inline int32_t narrow(int64_t acc, unsigned s, uint32_t *st, uint32_t bit)
+/* Narrowing with the constants of a group (s in [1, 32]; mul = 2^(32-s)): acc already holds the
+ * rounding term 2^(s-1) (the accumulations start from it), so the result is floor(acc / 2^s),
+ * whose low word is hi·2^(32-s) + floor(lo·2^(32-s) / 2^32) (UMULL + MLA, no 64-bit shift).
+ * It fits Q31 iff floor(acc / 2^(31+s)) = hi >> (s - 1) (arithmetic; s - 1 = clz(mul)) equals
+ * the sign of that low word, i.e. is 0 or -1 with the right sign. |acc| <= 2^62 + 2^31. */
+static inline uint32_t narrow_lo(int64_t acc, uint32_t mul)
 {
-    int64_t a = acc + (int64_t)(1u << (s - 1u));
-    int32_t hi = (int32_t)(a >> 32);
-    uint32_t lo = (uint32_t)a;
-    if ((uint32_t)(hi >> (s - 1u)) + 1u > 1u) {
-        *st |= TAU_STATUS_SAT_ACC | bit;
-        return (hi < 0) ? INT32_MIN : INT32_MAX;
+    uint32_t lo = (uint32_t)(uint64_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    return hi * mul + (uint32_t)(((uint64_t)lo * mul) >> 32);
+}
+
+static inline unsigned shift_m1(uint32_t mul)
+{
+#if defined(__GNUC__)
+    return (unsigned)__builtin_clz(mul);
+#else
+    unsigned n = 0;
+    while (!(mul & 0x80000000u)) {
+        mul <<= 1;
+        n++;
     }
-    return (int32_t)(((lo >> (s - 1u)) >> 1) | ((uint32_t)hi << (32u - s)));
+    return n;
+#endif
+}
+
+/* (Saturated: the sign of the true result is the sign of acc.) */
+static inline int32_t narrow(int64_t acc, uint32_t mul, uint32_t *st, uint32_t bit)
+{
+    int32_t r = (int32_t)narrow_lo(acc, mul);
+    int32_t hi = (int32_t)(uint32_t)((uint64_t)acc >> 32);
+    if ((hi >> shift_m1(mul)) != (r >> 31)) {
+        *st |= TAU_STATUS_SAT_ACC | bit;
+        r = (hi < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+
+/* The rounding term of a group as the accumulator's start. */
+static inline int64_t acc_start(const tau_fblin_t *f, int g)
+{
+    return (int64_t)f->grp[g].rnd;
 }
 
 void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
 {
     const tau_fblin_cfg_t *k = f->cfg;
     uint32_t st = 0;
-    const int32_t x1 = x[0], x2 = x[1], x3 = x[2], x4 = x[3];
+    int32_t x1, x2, x3, x4;
+    TAU_CTL_LDRD_IDX(x1, x2, x, 0);
+    TAU_CTL_LDRD_IDX(x3, x4, x, 2);
 
     tau_q31_t z1 = add_sat(x1, x3, &st, TAU_FBLIN_STATUS_Z1);
     tau_q31_t z2 = add_sat(x2, x4, &st, TAU_FBLIN_STATUS_Z2);
+    f->z[0] = z1;
+    f->z[1] = z2;
+    f->x2 = x2;
+    f->x3 = x3;
+    f->w2 = mulhi(z2, z2); /* Q30 of W^2, in [0, 1] */
+    f->status = st; /* z3, z4 saturations are ORed in below */
 
     /* angle of phi = x1 + x3 from the exact sum (a saturated z1 does not corrupt sin/cos):
      * round((x1 + x3) * ang) keeping only the low 32 bits, i.e. modulo one turn */
-    unsigned sa = (unsigned)(uint8_t)k->ang.s;
-    int64_t pa = mac64(mac64((int64_t)(1u << (sa - 1u)), x1, k->ang.m), x3, k->ang.m);
-    uint32_t ang = ((((uint32_t)pa) >> (sa - 1u)) >> 1) | ((uint32_t)(pa >> 32) << (32u - sa));
+    int64_t pa = mac64(mac64(acc_start(f, 0), x1, k->ang.m), x3, k->ang.m);
+    uint32_t ang = narrow_lo(pa, f->grp[0].mul);
     tau_q31_t s, c;
-    tau_trig_sincos((tau_q31_t)ang, &s, &c);
+    tau_trig_sincos_inline((tau_q31_t)ang, &s, &c);
+    /* The polynomial needs most registers: take the inputs again from memory rather than
+     * keeping them live across it (a reload is one LDRD, a spill two instructions). */
+#if defined(__GNUC__)
+    __asm__ volatile("" ::: "memory");
+#endif
+    TAU_CTL_LDRD_IDX(x3, x4, x, 2);
+    z2 = f->z[1];
 
     /* z3 = c x3 - k4 sin(phi)  [Z3] */
-    int64_t a3 = mac64(mul64(x3, k->z3_x3.m), s, k->z3_s.m);
-    tau_q31_t z3 = narrow(a3, (unsigned)(uint8_t)k->z3_x3.s, &st, TAU_FBLIN_STATUS_Z3);
+    int64_t a3 = mac64(mac64(acc_start(f, 1), x3, k->z3_x3.m), s, k->z3_s.m);
+    tau_q31_t z3 = narrow(a3, f->grp[1].mul, &f->status, TAU_FBLIN_STATUS_Z3);
     /* z4 = c x4 - k4 cos(phi) w  [Z4]; cos * w is taken in Q30 (of W), its gain is doubled */
-    int64_t a4 = mac64(mul64(x4, k->z4_x4.m), mulhi(c, z2), k->z4_cw.m);
-    tau_q31_t z4 = narrow(a4, (unsigned)(uint8_t)k->z4_x4.s, &st, TAU_FBLIN_STATUS_Z4);
+    int64_t a4 = mac64(mac64(acc_start(f, 2), x4, k->z4_x4.m), mulhi(c, z2), k->z4_cw.m);
+    tau_q31_t z4 = narrow(a4, f->grp[2].mul, &f->status, TAU_FBLIN_STATUS_Z4);
 
-    f->z[0] = z1;
-    f->z[1] = z2;
     f->z[2] = z3;
     f->z[3] = z4;
     f->sin_phi = s;
     f->cos_phi = c;
-    f->x2 = x2;
-    f->x3 = x3;
-    f->w2 = mulhi(z2, z2); /* Q30 of W^2, in [0, 1] */
-    f->status = st;
     if (z != NULL) {
-        z[0] = z1;
+        z[0] = f->z[0];
         z[1] = z2;
         z[2] = z3;
         z[3] = z4;
@@ -207,7 +259,7 @@ tau_q31_t tau_fblin_output(tau_fblin_t *f, tau_q31_t u, tau_q31_t ff)
      * (the three products taken as Q29/Q30, their gains scaled up by 4/2/2) with mantissas
      * sharing one shift (sum of |m| <= 2^31, so |acc| <= 2^62), summed exactly, rounded once. */
     int32_t uf = add_sat(u, ff, &st, 0);
-    int64_t acc = mul64(uf, k->v_u.m);
+    int64_t acc = mac64(acc_start(f, 3), uf, k->v_u.m);
     acc = mac64(acc, f->x2, k->v_x2.m);
     acc = mac64(acc, x3, k->v_x3.m);
     acc = mac64(acc, mulhi(s, f->w2), k->v_sw2.m); /* Q29 of W^2 */
@@ -215,10 +267,11 @@ tau_q31_t tau_fblin_output(tau_fblin_t *f, tau_q31_t u, tau_q31_t ff)
     acc = mac64(acc, mulhi(s, c), k->v_sc.m);      /* Q30 */
     acc = mac64(acc, mulhi(x3, c), k->v_x3c.m);    /* Q30 of P */
     uint32_t sst = 0;
-    int32_t v = narrow(acc, (unsigned)(uint8_t)k->v_u.s, &sst, 0);
+    int32_t v = narrow(acc, f->grp[3].mul, &sst, 0);
     f->v_raw = v;
     const int32_t vmax = k->v_max;
-    if (sst != 0 || v > vmax || v < -vmax) {
+    /* |v| > vmax (vmax > 0): one unsigned compare of v + vmax against 2·vmax */
+    if (sst != 0 || (uint32_t)v + (uint32_t)vmax > 2u * (uint32_t)vmax) {
         st |= TAU_STATUS_SAT_OUT;
         v = (v < 0) ? -vmax : vmax;
     }
@@ -241,7 +294,9 @@ tau_q31_t tau_fblin_fs_law(const tau_fblin_fs_cfg_t *cfg, const tau_q31_t e[4], 
     acc = mac64(acc, e[2], cfg->beta[2].m);
     acc = mac64(acc, e[3], cfg->beta[3].m);
     /* u = -acc, rounded half up once (negating first keeps the tie rule of the whole law) */
-    return narrow(-acc, (unsigned)(uint8_t)cfg->beta[0].s, status, 0);
+    unsigned sb = (unsigned)(uint8_t)cfg->beta[0].s; /* [1, 32], checked */
+    return narrow(-acc + (int64_t)((uint64_t)1 << (sb - 1u)),
+                  (uint32_t)(((uint64_t)1 << 32) >> sb), status, 0);
 }
 
 /* ------------------------------------------------------------------ host/test design (double) */

@@ -40,8 +40,8 @@
  * analytic bound for that domain 54 LSB (the test computes it from the quantised coefficients:
  * block-scaled coefficients are exact to 2^-26 absolute, times full-scale velocities); one LSB
  * of V is 24 V / 2^31 = 1.1e-8 V, so the whole error is below 1 uV.
- * Cost (Cortex-M4, -O2, counted under qemu by `make bench-fw`): tau_fblin_coords 99 +
- * tau_trig_sincos 55 + tau_fblin_output 57 = 211 instructions per step; tau_fblin_fs_law 29.
+ * Cost (Cortex-M4, -O2, counted under qemu by `make bench-fw`): tau_fblin_coords 109 (sin/cos
+ * inlined) + tau_fblin_output 43 = 152 instructions per step.
  * Overflow: z1 and z2 saturate to Q31 (the angle uses the exact sum, so sin/cos stay right)
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z1/Z2; z3, z4 saturate to Q31
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z3/Z4; V is clamped to +-v_max with
@@ -94,6 +94,11 @@ typedef struct {
     tau_q31_t w2;     /* w^2, Q30 of W^2 */
     tau_q31_t v_raw;  /* V before the clamp (saturated to Q31) */
     uint32_t status;  /* TAU_STATUS_* | TAU_FBLIN_STATUS_* since the last tau_fblin_coords() */
+    /* Narrowing constants of the gain groups (ang, z3, z4, v), derived from cfg at init (the
+     * step reads them instead of the shifts): rnd = 2^(s-1), mul = 2^(32-s). Private. */
+    struct {
+        uint32_t rnd, mul;
+    } grp[4];
 } tau_fblin_t;
 
 /* Full-state law on the linearised coordinates (Eq. 65): u = -sum_i beta_i e_zi, in Z5. */
@@ -107,7 +112,9 @@ typedef struct {
  * TAU_FBLIN_MANT_SUM_MAX, an angle gain shift outside [1, 32], v_max <= 0). */
 tau_err_t tau_fblin_cfg_check(const tau_fblin_cfg_t *cfg);
 
-/* Bind f to cfg (checked) and reset it. On error *f is unchanged. */
+/* Bind f to cfg (checked) and reset it. On error *f is unchanged. The group shifts are taken
+ * from cfg here: after changing cfg, call tau_fblin_init again (tau_loop rebinds on every config
+ * swap). */
 tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg);
 
 /* Clear the cached coordinates and status. */

@@ -128,6 +128,45 @@ static inline void tau_ctl_smlal_w(uint32_t *lo, uint32_t *hi, int32_t a, int32_
 #endif
 }
 
+/* a + b, a - b into *r; true when the int32 result overflowed (*r is then the wrapped value).
+ * GCC/Clang: the V flag of ADDS/SUBS on the M4. */
+static inline bool tau_ctl_add_ovf(int32_t a, int32_t b, int32_t *r)
+{
+#if defined(__GNUC__)
+    return __builtin_add_overflow(a, b, r);
+#else
+    int64_t w = (int64_t)a + b;
+    *r = (int32_t)(uint32_t)(uint64_t)w;
+    return w != *r;
+#endif
+}
+
+static inline bool tau_ctl_sub_ovf(int32_t a, int32_t b, int32_t *r)
+{
+#if defined(__GNUC__)
+    return __builtin_sub_overflow(a, b, r);
+#else
+    int64_t w = (int64_t)a - b;
+    *r = (int32_t)(uint32_t)(uint64_t)w;
+    return w != *r;
+#endif
+}
+
+/* Leading zeros of x != 0 (CLZ). */
+static inline unsigned tau_ctl_clz(uint32_t x)
+{
+#if defined(__GNUC__)
+    return (unsigned)__builtin_clz(x);
+#else
+    unsigned n = 0;
+    while ((x & 0x80000000u) == 0u) {
+        x <<= 1;
+        n++;
+    }
+    return n;
+#endif
+}
+
 /* a - b saturated to Q31 (QSUB on cores with the DSP extension; same result everywhere). */
 static inline int32_t tau_ctl_qsub(int32_t a, int32_t b)
 {

@@ -140,6 +140,76 @@ static void test_vel_reset_primes_again_and_config_is_checked(void **state)
     assert_int_equal(tau_vel_set_cfg(&c, &bad), TAU_ERR_RANGE);
 }
 
+/* Output and status step by step against an exact integer model of the law, for shifts inside
+ * and outside the fast path's range [1, 32], filtered and not, with counts that jump (v0 and
+ * the filter difference saturate) and resets: v0 = sat(round(d·m / 2^s)) (SAT_ACC when
+ * clamped), vf += sat(v0 − v)·β (SAT_ACC when clamped), v = sat(round(vf / 2^31)). */
+static void test_vel_output_and_status_match_exact_model_step_by_step(void **state)
+{
+    (void)state;
+    static const int8_t shifts[] = {0, 1, 7, 20, 31, 32, 33, 45};
+    for (size_t k = 0; k < sizeof shifts / sizeof shifts[0]; k++) {
+        for (int filt = 0; filt < 2; filt++) {
+            tau_vel_cfg_t cfg = {{(int32_t)(0x5A3F21C7u >> 1), shifts[k]},
+                                 filt ? (int32_t)0x2E147AE1 : TAU_Q31_MAX};
+            tau_vel_t c;
+            assert_int_equal(tau_vel_init(&c, &cfg), TAU_OK);
+            int64_t vf = 0;
+            int32_t v = 0, count = 0;
+            uint32_t prev = 0;
+            int have = 0, n_sat = 0;
+            for (int n = 0; n < 5000; n++) {
+                if (n % 997 == 996) {
+                    tau_vel_reset(&c);
+                    vf = 0;
+                    v = 0;
+                    have = 0;
+                }
+                uint64_t r = rng();
+                int32_t step = (r & 7u) == 0u ? (int32_t)(uint32_t)(r >> 32)
+                                              : (int32_t)(r >> 40) % 4096 - 2048;
+                count = (int32_t)((uint32_t)count + (uint32_t)step);
+                uint32_t st = 0;
+                if (!have) {
+                    have = 1;
+                    st = TAU_VEL_STATUS_PRIMING;
+                } else {
+                    int32_t d = (int32_t)((uint32_t)count - prev);
+                    int64_t p = (int64_t)d * cfg.scale.m;
+                    unsigned sh = (unsigned)cfg.scale.s;
+                    int64_t q = (sh == 0) ? p : ((p >> 1) + (((int64_t)1 << sh) >> 2)) >> (sh - 1);
+                    if (sh == 1) {
+                        q = (p >> 1) + (p & 1);
+                    }
+                    int32_t v0 = (int32_t)q;
+                    if (q > INT32_MAX || q < INT32_MIN) {
+                        v0 = (q > 0) ? INT32_MAX : INT32_MIN;
+                        st |= TAU_STATUS_SAT_ACC;
+                    }
+                    if (!filt) {
+                        v = v0;
+                        vf = (int64_t)v0 * ((int64_t)1 << 31);
+                    } else {
+                        int64_t e = (int64_t)v0 - v;
+                        if (e > INT32_MAX || e < INT32_MIN) {
+                            e = (e > 0) ? INT32_MAX : INT32_MIN;
+                            st |= TAU_STATUS_SAT_ACC;
+                        }
+                        vf += e * cfg.beta;
+                        int64_t o = (vf + ((int64_t)1 << 30)) >> 31;
+                        v = (o > INT32_MAX) ? INT32_MAX : (o < INT32_MIN ? INT32_MIN : (int32_t)o);
+                    }
+                }
+                prev = (uint32_t)count;
+                assert_int_equal(tau_vel_step(&c, count), v);
+                assert_int_equal(c.status, st);
+                n_sat += (st & TAU_STATUS_SAT_ACC) != 0u;
+            }
+            assert_true(n_sat > 100 || cfg.scale.s >= 30); /* |d·m| < 2^61: no saturation */
+        }
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -147,6 +217,7 @@ int main(void)
         cmocka_unit_test(test_vel_unfiltered_scaling_matches_double),
         cmocka_unit_test(test_vel_filter_matches_double_reference_without_dead_band),
         cmocka_unit_test(test_vel_reset_primes_again_and_config_is_checked),
+        cmocka_unit_test(test_vel_output_and_status_match_exact_model_step_by_step),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

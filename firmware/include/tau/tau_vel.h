@@ -33,14 +33,17 @@ typedef struct {
 
 /* State. Fields are private; read `status` only. */
 typedef struct {
-    const tau_vel_cfg_t *cfg;
-    tau_gain_t scale;
+    int64_t vf_b;      /* filter state, Q31 << 31, plus 2^30 (the rounding bias of the output) */
+    int64_t acc0;      /* 2^(s-1): the rounding of v0 as the product's start */
+    int32_t m;         /* scale mantissa */
+    uint32_t mul;      /* 2^(32-s) for s in [1, 32] (the fast narrowing), else 0 */
     tau_q31_t beta;
-    int64_t vf;        /* filter state, Q31 << 31 */
     tau_q31_t v;       /* last output */
     uint32_t prev;     /* previous count (as unsigned, for the modular difference) */
-    uint8_t have_prev;
     uint32_t status;
+    int8_t s;          /* scale shift (the full step's tau_gain_mul_flag uses {m, s}) */
+    uint8_t have_prev;
+    uint8_t gate;      /* the next step's path: 0 full, 1 fast unfiltered, 2 fast filtered */
 } tau_vel_t;
 
 /* TAU_ERR_NULL; TAU_ERR_RANGE (invalid scale shift, beta <= 0). */

@@ -98,14 +98,7 @@ void tau_fblin_reset(tau_fblin_t *f)
 static inline int32_t add_sat(int32_t a, int32_t b, uint32_t *st, uint32_t bit)
 {
     int32_t r;
-#if defined(__GNUC__)
-    bool ovf = __builtin_add_overflow(a, b, &r);
-#else
-    uint32_t w = (uint32_t)a + (uint32_t)b;
-    bool ovf = ((((uint32_t)a ^ w) & ((uint32_t)b ^ w)) >> 31) != 0u;
-    r = (int32_t)w;
-#endif
-    if (ovf) {
+    if (tau_ctl_add_ovf(a, b, &r)) {
         *st |= TAU_STATUS_SAT_ACC | bit;
         r = (a < 0) ? INT32_MIN : INT32_MAX;
     }
@@ -167,26 +160,12 @@ static inline uint32_t narrow_lo(int64_t acc, uint32_t mul)
     return hi * mul + (uint32_t)(((uint64_t)lo * mul) >> 32);
 }
 
-static inline unsigned shift_m1(uint32_t mul)
-{
-#if defined(__GNUC__)
-    return (unsigned)__builtin_clz(mul);
-#else
-    unsigned n = 0;
-    while (!(mul & 0x80000000u)) {
-        mul <<= 1;
-        n++;
-    }
-    return n;
-#endif
-}
-
 /* (Saturated: the sign of the true result is the sign of acc.) */
 static inline int32_t narrow(int64_t acc, uint32_t mul, uint32_t *st, uint32_t bit)
 {
     int32_t r = (int32_t)narrow_lo(acc, mul);
     int32_t hi = (int32_t)(uint32_t)((uint64_t)acc >> 32);
-    if ((hi >> shift_m1(mul)) != (r >> 31)) {
+    if ((hi >> tau_ctl_clz(mul)) != (r >> 31)) {
         *st |= TAU_STATUS_SAT_ACC | bit;
         r = (hi < 0) ? INT32_MIN : INT32_MAX;
     }

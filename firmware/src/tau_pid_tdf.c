@@ -422,18 +422,6 @@ static __attribute__((noinline)) int32_t kernel_isum(tau_pid_tdf_t *c, int32_t u
     return u;
 }
 
-/* a − b in *r; true when the int32 difference overflowed (*r is then the wrapped value). */
-static inline bool sub_ovf(int32_t a, int32_t b, int32_t *r)
-{
-#if defined(__GNUC__)
-    return __builtin_sub_overflow(a, b, r);
-#else
-    int64_t w = (int64_t)a - b;
-    *r = (int32_t)(uint32_t)(uint64_t)w;
-    return w != *r;
-#endif
-}
-
 /* The step while the gate is open (no pending bits, the line valid, the last status 0): the
  * same law as step_full, specialised at init on the filter (filt: d_beta != TAU_Q31_MAX) and
  * the derivative pre-scale (dshift: dsh != 0). A saturating α, d, pre-scale or filter
@@ -446,11 +434,11 @@ static inline __attribute__((always_inline)) int32_t kernel(tau_pid_tdf_t *c, ta
                                                             const bool dshift)
 {
     int32_t alpha, d, y_prev, df;
-    if (sub_ovf(y, r, &alpha)) {
+    if (tau_ctl_sub_ovf(y, r, &alpha)) {
         return step_full(c, r, y);
     }
     TAU_CTL_LDRD(y_prev, df, c, y_prev, df);
-    if (sub_ovf(y, y_prev, &d)) {
+    if (tau_ctl_sub_ovf(y, y_prev, &d)) {
         return step_full(c, r, y);
     }
     int32_t dl = d;
@@ -463,7 +451,7 @@ static inline __attribute__((always_inline)) int32_t kernel(tau_pid_tdf_t *c, ta
     }
     if (filt) {
         int32_t e;
-        if (sub_ovf(dl, df, &e)) {
+        if (tau_ctl_sub_ovf(dl, df, &e)) {
             return step_full(c, r, y);
         }
         int64_t f = c->dfilt_b + (int64_t)e * c->d_beta;

@@ -191,18 +191,6 @@ static __attribute__((noinline)) int32_t kernel_out(tau_receptance_t *c, int32_t
     return (sum > c->u_max) ? c->u_max : c->u_min;
 }
 
-/* a + b in *r; true when the int32 sum overflowed (*r is then the wrapped sum). */
-static inline bool add_ovf(int32_t a, int32_t b, int32_t *r)
-{
-#if defined(__GNUC__)
-    return __builtin_add_overflow(a, b, r);
-#else
-    int64_t w = (int64_t)a + b;
-    *r = (int32_t)(uint32_t)(uint64_t)w;
-    return w != *r;
-#endif
-}
-
 /* The two-coordinate kernel, run while its gate is open: n = 2, both lines valid with one head
  * (equal capacities), the last status 0. It updates neither the fill counts nor the status
  * unless it clamps; a saturating path sum falls back to the generic step before anything is
@@ -270,7 +258,7 @@ static inline __attribute__((always_inline)) int32_t kernel2(tau_receptance_t *c
     tau_q31_t u_min;
     uint32_t u_range;
     TAU_CTL_LDRD(u_min, u_range, c, u_min, u_range);
-    if (add_ovf(pf, pg, &s1) || add_ovf(s1, u_ff, &s2) ||
+    if (tau_ctl_add_ovf(pf, pg, &s1) || tau_ctl_add_ovf(s1, u_ff, &s2) ||
         (uint32_t)s2 - (uint32_t)u_min > u_range) {
         return kernel_out(c, pf, pg, u_ff);
     }

@@ -257,6 +257,7 @@ class Verify:
     the unstable side of a Hopf point)."""
 
     expect: str = "settle"
+    ms_max: float = 0.0  # prescribed sensitivity peak of a receptance design (Eq. 12); 0 = none
 
 
 @dataclass(frozen=True)
@@ -750,16 +751,19 @@ def _initial(doc: Mapping, nq: int) -> Initial:
     )
 
 
-VERIFY_EXPECT = ("settle", "limit_cycle", "unstable", "stick_slip")
+VERIFY_EXPECT = ("settle", "limit_cycle", "unstable", "stick_slip", "non_robust")
 
 
 def _verify(doc: Mapping) -> Verify:
     tab = _table(doc, "verify")
-    _no_extra(tab, "verify", {"expect"}, "verify")
+    _no_extra(tab, "verify", {"expect", "ms_max"}, "verify")
     expect = _string(tab, "expect", "verify", "settle")
     if expect not in VERIFY_EXPECT:
         _raise("verify.expect", "one of " + ", ".join(VERIFY_EXPECT), expect)
-    return Verify(expect=expect)
+    ms_max = _number(tab, "ms_max", "verify", 0.0, lo=0.0)
+    if expect == "non_robust" and ms_max <= 1.0:
+        _raise("verify.ms_max", 'a sensitivity peak > 1 for expect = "non_robust"', ms_max)
+    return Verify(expect=expect, ms_max=ms_max)
 
 
 def _sim(doc: Mapping) -> Sim:

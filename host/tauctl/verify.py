@@ -271,6 +271,8 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     if sc.provenance is not None:
         prov = f"{sc.provenance.paper}, {sc.provenance.where}".strip(", ")
     v = ScenarioVerdict(sc.name, prov)
+    if sc.provenance is not None and sc.provenance.notes:
+        v._traces["paper"] = sc.provenance.notes
     if sc.kind != "closed_loop":
         dde = models.closed_loop(sc)
         spec = spectrum.rightmost_roots(dde, count=N_ROOTS)
@@ -357,10 +359,13 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     # (e) settling time against the linear prediction of the same response, or the nonlinear
     # behaviour the paper predicts
     expect = expect or sc.verify.expect
-    if expect == "settle":
+    if expect in ("settle", "non_robust"):
         _settling(v, sc, run, gains, delays, lin, lrun)
     else:
         _nonlinear(v, sc, run, expect)
+    if sc.controller.kind == "receptance":
+        _robustness(v, sc, expect)
+    _chart(v, sc)
     v._traces["run"] = run
     v._traces["lin"] = lrun
     v.wall_s = time.perf_counter() - t_wall
@@ -567,6 +572,68 @@ def _settling(v, sc, run, gains, delays, lin, lrun) -> None:
             f"simulated {ts_s:.5g} s, predicted {ts_p:.5g} s",
         )
     )
+
+
+MS_RTOL = 0.01  # the papers print gains to 3-4 digits; that alone moves Ms by up to ~0.4 %
+
+
+def _robustness(v: ScenarioVerdict, sc: Scenario, expect: str) -> None:
+    """Nyquist of the receptance loop gain (Araujo Eq. 11) and its sensitivity peak Ms =
+    1 / min |1 + L(jw)| against the design's prescribed Ms (Eq. 12)."""
+    from .receptance import StateSpaceReceptance, loop_gain, nyquist_metrics
+
+    rec = StateSpaceReceptance.from_plant(models.linear_plant(sc))
+    p = sc.controller.params
+    w = np.concatenate([[0.0], np.logspace(-2, 3.5, 20000)])
+    L = loop_gain(rec.hb_grid(w), w, np.asarray(p["f"]), np.asarray(p["g"]), p["tau_f"], p["tau_g"])
+    dist, _cross = nyquist_metrics(L)
+    ms = 1.0 / dist
+    v._traces["nyquist"] = (L, sc.verify.ms_max)
+    v.notes.append(f"Nyquist: min |1 + L(jw)| = {dist:.4g}, Ms = {ms:.4g}")
+    ms_max = sc.verify.ms_max
+    if ms_max <= 0:
+        return
+    if expect == "non_robust":
+        v.checks.append(
+            Check(
+                f"non-robust as the paper reports: Ms above the prescribed {ms_max:g}",
+                ms > ms_max * (1 + MS_RTOL),
+                f"Ms = {ms:.4g}",
+            )
+        )
+    elif expect == "settle":
+        v.checks.append(
+            Check(
+                f"robust: Ms within {MS_RTOL:.0%} of the prescribed {ms_max:g} or below",
+                ms <= ms_max * (1 + MS_RTOL),
+                f"Ms = {ms:.4g}",
+            )
+        )
+
+
+def _chart(v: ScenarioVerdict, sc: Scenario) -> None:
+    """The paper's stability chart around the operating point (dimensionless), for the report."""
+    from . import charts
+
+    try:
+        p, c = sc.plant.params, sc.controller.params
+        if sc.controller.kind == "pd" and sc.plant.model == "two_mass":
+            tau = c["tau"]
+            alpha, mu = tau * math.sqrt(p["k"] / p["m2"]), p["m2"] / p["m1"]
+            op = (c["kp"] * tau**2 / p["m1"], c["kd"] * tau / p["m1"])
+            ch = charts.pd_chart(alpha, mu, kp_range=(-0.25, 1.0), kd_range=(-0.5, 2.5), n=61)
+        elif sc.controller.kind == "pid_tdf" and sc.plant.model == "motion_stage":
+            mt = p["mt"]
+            w0 = math.sqrt(c["kp"] / mt)  # kp* = mt w0^2 (Gupta Eq. 10)
+            plant = charts.PidTdfPlant(zeta=c["kd"] / (2 * mt * w0), ki=c["ki"] / (mt * w0**3))
+            op = (c["T"] * w0, c["K0"] / (mt * w0**2))
+            ch = charts.pid_tdf_chart(plant, T_range=(0.0, 6.0), K0_range=(0.0, 1.2), n=61)
+        else:
+            return
+    except TauctlError as exc:
+        v.notes.append(f"stability chart not drawn: {exc}")
+        return
+    v._traces["chart"] = (ch, op)
 
 
 def _late_amplitude(t: np.ndarray, y: np.ndarray, frac: float = 0.25) -> float:

@@ -25,8 +25,8 @@ def write_report(
     r.paragraph(
         f"{len(verdicts)} scenarios, {len(verdicts) - n_fail} passed, {n_fail} failed, "
         f"{wall:.1f} s wall time. Tolerances: identified vs sampled roots ±{ROOT_RTOL:.0%} in real "
-        f"and imaginary part (linear regime); sampled vs continuous within {BOUND_FACTOR}|s_eq − s_c| + "
-        f"0.5 %|s_c| (s_eq: the continuous loop with the sampling-equivalent delay); settling time "
+        f"and imaginary part (linear regime); sampled vs continuous within "
+        f"{BOUND_FACTOR}|s_eq − s_c| + 0.5 %|s_c| (s_eq: the continuous loop with the sampling-equivalent delay); settling time "
         f"within {SETTLING_RTOL:.0%} of the linear prediction. Method: docs/verification.md."
     )
     r.table(
@@ -99,8 +99,15 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
             ["delay", "seconds", "samples", "error [s]"],
             [[k, x.get("seconds"), x.get("samples"), x.get("error_s")] for k, x in dl.items()],
         )
+    if "paper" in v._traces:
+        r.paragraph(f"Paper values (scenario provenance): {v._traces['paper']}")
     for note in v.notes:
         r.paragraph(note)
+    if "hopf_sweep" in v._traces:
+        r.table(
+            ["Kp / Kp_cr (sampled)", "A1 simulated [m]", "A1 Hopf, Eq. (48) [m]", "gap"],
+            [[f, a, b, f"{e:+.2%}"] for f, a, b, e in v._traces["hopf_sweep"]],
+        )
     # root map
     if v.continuous or v.sampled:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -131,6 +138,54 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
         plt.close(fig)
         r.figure(path, f"{v.name}: root map")
     tr = v._traces
+    if "chart" in tr:
+        ch, op = tr["chart"]
+        fig, ax = plt.subplots(figsize=(6, 4))
+        counts = np.where(ch.counts < 0, np.nan, ch.counts)
+        mesh = ax.pcolormesh(ch.x, ch.y, counts, shading="nearest", cmap="Greys", vmin=0, vmax=6)
+        ax.contourf(
+            ch.x,
+            ch.y,
+            (ch.counts == 0).astype(float),
+            levels=[0.5, 1.5],
+            colors=["#9fd89f"],
+            alpha=0.8,
+        )
+        for cv in ch.curves:
+            ax.plot(cv.x, cv.y, lw=0.6, color="C0")
+        ax.plot(*op, "r*", ms=12, label="operating point")
+        ax.set_xlim(ch.x[0], ch.x[-1])
+        ax.set_ylim(ch.y[0], ch.y[-1])
+        ax.set_xlabel(ch.x_label + " (dimensionless)")
+        ax.set_ylabel(ch.y_label + " (dimensionless)")
+        fig.colorbar(mesh, ax=ax, label=ch.count_meaning)
+        ax.legend(fontsize=8, loc="upper right")
+        ax.set_title(f"{v.name}: D-subdivision, stable region shaded", fontsize=9)
+        path = d / f"{v.name}-chart.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        r.figure(path, f"{v.name}: stability chart with the operating point")
+    if "nyquist" in tr:
+        L, ms = tr["nyquist"]
+        fig, ax = plt.subplots(figsize=(5, 5))
+        ax.plot(L.real, L.imag, lw=1, label="L(jω)")
+        ax.plot(L.real, -L.imag, lw=0.6, ls="--", color="C0")
+        ax.plot([-1], [0], "r+", ms=10)
+        if ms > 0:
+            th = np.linspace(0, 2 * np.pi, 200)
+            ax.plot(-1 + np.cos(th) / ms, np.sin(th) / ms, "r:", label=f"Ms = {ms:g} disk")
+        ax.set_xlim(-3, 2)
+        ax.set_ylim(-2.5, 2.5)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re L")
+        ax.set_ylabel("Im L")
+        ax.legend(fontsize=8)
+        path = d / f"{v.name}-nyquist.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        r.figure(path, f"{v.name}: Nyquist plot of the loop gain (Araujo Eq. 11)")
     if "y" in tr:
         fig, ax = plt.subplots(figsize=(7, 3.2))
         t, y = tr["y"]

@@ -26,7 +26,8 @@ def write_report(
         f"{len(verdicts)} scenarios, {len(verdicts) - n_fail} passed, {n_fail} failed, "
         f"{wall:.1f} s wall time. Tolerances: identified vs sampled roots ±{ROOT_RTOL:.0%} in real "
         f"and imaginary part (linear regime); sampled vs continuous within "
-        f"{BOUND_FACTOR}|s_eq − s_c| + 0.5 %|s_c| (s_eq: the continuous loop with the sampling-equivalent delay); settling time "
+        f"{BOUND_FACTOR}|s_eq − s_c| + 0.5 %|s_c| (s_eq: the continuous loop with the "
+        f"sampling-equivalent delay); settling time "
         f"within {SETTLING_RTOL:.0%} of the linear prediction. Method: docs/verification.md."
     )
     r.table(

@@ -549,6 +549,7 @@ def _settling(v, sc, run, gains, delays, lin, lrun) -> None:
             f"({sp['band']:.2%} band), reported, not judged"
         )
         if sliding_lost:
+            v.settling_sim = v.settling_pred = None  # reported in the note, not judged
             v.notes.append(
                 "settling not judged: the start-up leaves the sliding regime the linear model "
                 "describes; the sliding equilibrium's roots are judged by the identification"

@@ -95,6 +95,15 @@ class ScenarioVerdict:
     def passed(self) -> bool:
         return all(c.passed for c in self.checks)
 
+    @property
+    def identified_dominant(self) -> complex | None:
+        """The identified root nearest the dominant sampled root (for summaries)."""
+        if not self.identified:
+            return None
+        if not self.sampled:
+            return self.identified[0]
+        return min(self.identified, key=lambda z: abs(z - self.sampled[0]))
+
     def failures(self) -> list[Check]:
         return [c for c in self.checks if not c.passed]
 
@@ -154,6 +163,11 @@ def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
         q=tuple(x * scale for x in sc.initial.q),
         qd=tuple(x * scale for x in sc.initial.qd),
     )
+    if sc.reference.kind == "rest_to_rest":
+        # A smooth rest-to-rest move with feed-forward is tracked almost exactly, which leaves
+        # too small a transient to identify from; a step of the same scaled size excites every
+        # mode of the error dynamics at full amplitude.
+        ref = dataclasses.replace(ref, kind="step", hold=0.0)
     if sc.reference.kind == "ramp":
         # A ramp's linear regime is the sliding equilibrium at the scenario's speed: keep the
         # speed, and start the stage already sliding at it (from rest it would stick first).
@@ -346,10 +360,7 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     v.checks.append(Check("sampled vs continuous (rate-derived bound)", ok, detail))
 
     # (c, d) linear regime: identify the dominant roots
-    # The feedback-linearised loop is linear in z at any amplitude (the cancellation is exact up
-    # to fixed point), so its linear-regime run keeps the full move, which keeps the transient
-    # well above the velocity estimate's fixed-point floor.
-    lin = linear_regime(sc, 1.0 if sc.controller.kind in ("fblin_pr", "fblin_fs") else LINEAR_SCALE)
+    lin = linear_regime(sc)
     lrun = simulate.simulate(lin)
     if lrun.diverged:
         v.checks.append(Check("linear-regime run", False, f"simulation {lrun.status}"))
@@ -411,7 +422,8 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
     order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
     ident = _pencil(t[sel], _window_data(sc, res.col, res.col("ref"), sel), order, stride, dom)
     v.identified = ident
-    observable = included
+    targets = _targets(v, included)
+    observable = targets
     try:
         pred = sampled.predict(sc, firmware=res.firmware)
         psel = (pred.t >= start) & (pred.t <= end)
@@ -423,37 +435,77 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
             stride,
             dom,
         )
-        observable = [p for p, _q, ok in _pairs_within(included, pid, 1e-3) if ok]
-        missed = [p for p in included if p not in observable]
+        observable = [g for g in targets if _target_ok(g, _estimate(g, pid), 1e-3)]
+        missed = [g for g in targets if g not in observable]
         if missed:
             v.notes.append(
                 "not observable in this experiment (not recovered from the exact linear "
-                "prediction either): " + ", ".join(_fmt(z) for z in missed)
+                "prediction either): " + ", ".join(_gfmt(g) for g in missed)
             )
     except (AttributeError, TauctlError) as exc:
         v.notes.append(f"identification not calibrated on the prediction: {exc}")
     if not observable:
         v.checks.append(Check("identified vs sampled roots", False, "no observable root"))
         return
-    pairs = _pairs_within(observable, ident, ROOT_RTOL)
-    v.identified = [q for _p, q, _ok in pairs if q is not None] + [
-        z for z in ident if z not in [q for _p, q, _ok in pairs]
-    ]
+    rows = [(g, _estimate(g, ident)) for g in observable]
+    detail = "; ".join(f"{_gfmt(g)} vs {_fmt(q)}" for g, q in rows)
     if sc.verify.expect == "stick_slip":
         # Started from rest, a loop on the unstable side of a friction Hopf point slips into
         # stick-slip within its first oscillation: there is no linear-regime window to judge.
         v.notes.append(
             "stick-slip scenario: identification reported, not judged (the response leaves the "
-            "linear regime at once): " + "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
+            "linear regime at once): " + detail
         )
         return
-    ok = all(p[2] for p in pairs)
-    detail = "; ".join(f"{_fmt(p)} vs {_fmt(q)}" for p, q, _ in pairs)
+    ok = all(_target_ok(g, q, ROOT_RTOL) for g, q in rows)
     v.checks.append(
         Check(
             f"identified vs sampled roots (±{ROOT_RTOL:.0%} re and im, linear regime)", ok, detail
         )
     )
+
+
+def _targets(v: ScenarioVerdict, included: list[complex]) -> list[tuple[complex, ...]]:
+    """The roots to identify, as groups: one root each, except the roots an m-fold continuous
+    root splits into under sampling, which form one group judged by its mean (the split itself
+    is O(eps^(1/m)) and ill-conditioned; the mean is not)."""
+    used: list[complex] = []
+    groups: list[tuple[complex, ...]] = []
+    for pc, m in zip(v.continuous, v.continuous_mult, strict=True):
+        if m < 2:
+            continue
+        near = sorted(included, key=lambda z: abs(z - pc))[:m]
+        if len(near) == m and all(abs(z - pc) <= 0.5 * abs(pc) for z in near):
+            groups.append(tuple(near))
+            used.extend(near)
+    singles = [(z,) for z in included if z not in used]
+    return singles + groups
+
+
+def _estimate(group: tuple[complex, ...], ident: list[complex]) -> complex | None:
+    """The identified counterpart of a group: the nearest root, or the mean of the m nearest."""
+    if len(ident) < len(group):
+        return None
+    c = complex(np.mean(group))
+    near = sorted(ident, key=lambda z: abs(z - c))[: len(group)]
+    return complex(np.mean(near))
+
+
+def _target_ok(group: tuple[complex, ...], q: complex | None, rtol: float) -> bool:
+    if q is None:
+        return False
+    p = complex(np.mean(group))
+    scale_im = abs(p.imag) if abs(p.imag) > 1e-9 * abs(p) else abs(p)
+    return abs(q.real - p.real) <= rtol * abs(p.real) + 1e-12 and abs(q.imag - p.imag) <= (
+        rtol * scale_im + 1e-9
+    )
+
+
+def _gfmt(group: tuple[complex, ...]) -> str:
+    if len(group) == 1:
+        return _fmt(group[0])
+    members = ", ".join(_fmt(z) for z in group)
+    return f"mean of {len(group)} ({members}) = {_fmt(complex(np.mean(group)))}"
 
 
 def _settle_pair(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult, pred) -> dict:

@@ -47,7 +47,7 @@ def write_report(
                 v.provenance,
                 v.continuous[0] if v.continuous else "—",
                 v.sampled[0] if v.sampled else "—",
-                v.identified[0] if v.identified else "—",
+                v.identified_dominant if v.identified else "—",
                 f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
                 if v.settling_sim is not None
                 else "—",

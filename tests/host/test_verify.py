@@ -8,6 +8,7 @@ the analysis assumes (loop.delay_compensation = 6 on a loop whose own latency is
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tauctl import cli, scenario, verify
 
@@ -30,6 +31,18 @@ def test_verify_passes_on_shipped_scenario(name):
     best = min(v.identified, key=lambda z: abs(z - s1))
     assert abs(best.real - s1.real) <= 0.01 * abs(s1.real)
     assert abs(best.imag - s1.imag) <= 0.01 * abs(s1.imag) + 1e-9
+
+
+def test_verify_judges_the_split_triple_root_through_its_cluster_mean():
+    # Ochoa Eqs. (57)-(59): a triple root at -sigma* = -28.5495; sampling splits it into a close
+    # pair and a real root, which identification cannot separate reliably, so the group is
+    # judged by its mean (to 1 %), as the spectrum engine reports multiple roots.
+    v = verify.verify_scenario(scenario.load(SCN / "ochoa2019-pr-sigma-star.toml"))
+    assert v.passed, [c for c in v.checks if not c.passed]
+    ident = next(c for c in v.checks if c.name.startswith("identified vs sampled"))
+    assert "mean of 3" in ident.detail
+    sampled_mean = complex(np.mean(sorted(v.sampled, key=lambda z: abs(z + 28.55))[:3]))
+    assert abs(sampled_mean.real + 28.5495) < 0.05  # the cluster mean barely moves
 
 
 def test_verify_checks_hopf_amplitude_on_the_limit_cycle_scenario():

@@ -72,7 +72,7 @@ def _print_table(verdicts, wall: float) -> None:
     rows = []
     for v in verdicts:
         dom = v.sampled[0] if v.sampled else (v.continuous[0] if v.continuous else None)
-        ident = v.identified[0] if v.identified else None
+        ident = v.identified_dominant
         ts = "—"
         if v.settling_sim is not None:
             ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"

@@ -48,6 +48,9 @@ __all__ = [
 
 ROOT_RTOL = 0.01  # identified vs sampled roots, real and imaginary part (issue 6)
 SETTLING_RTOL = 0.05  # settling time vs the linear prediction (issue 6)
+# A root is "observable" in an experiment when identification recovers it from the exact linear
+# prediction to well within the judged tolerance.
+OBS_RTOL = ROOT_RTOL / 4
 LINEAR_SCALE = 0.01  # amplitude factor of the linear-regime run
 # The sampled loop differs from the continuous one by the sampling-equivalent delay to first
 # order; 25 % on top covers the second-order difference between a ZOH and a pure delay.
@@ -406,7 +409,7 @@ def _pencil(ts: np.ndarray, ys: np.ndarray, order: int, stride: int, dom: float)
 def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult) -> None:
     """Identify the dominant roots from the firmware's linear-regime response and compare them
     with the sampled model's. The same identification is first run on the sampled model's own
-    predicted response (noise-free, exact): the roots it recovers to 0.1 % are the ones this
+    predicted response (noise-free, exact): the roots it recovers to 0.25 % are the ones this
     experiment observes, and only those are judged (a root the experiment barely excites
     cannot be identified from any data and says nothing about the firmware)."""
     samp = list(v.sampled)
@@ -435,7 +438,7 @@ def _identify_and_compare(v: ScenarioVerdict, sc: Scenario, res: simulate.SimRes
             stride,
             dom,
         )
-        observable = [g for g in targets if _target_ok(g, _estimate(g, pid), 1e-3)]
+        observable = [g for g in targets if _target_ok(g, _estimate(g, pid), OBS_RTOL)]
         missed = [g for g in targets if g not in observable]
         if missed:
             v.notes.append(

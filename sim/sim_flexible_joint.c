@@ -4,6 +4,7 @@
 #include <math.h>
 
 #include "sim_rk4_inline.h"
+#include "sim_rotate_inline.h"
 
 void sim_flexible_joint_defaults(sim_flexible_joint_t *p)
 {
@@ -65,29 +66,6 @@ static inline void derivs(const sim_flexible_joint_cache_t *c, const double *x, 
     eom(c, x, V, sin(x[0] + x[2]), dx);
 }
 
-/* sin(phi0 + e) from sin, cos of phi0 (see sim_two_link_arm.c: Taylor to e^9, libm beyond). */
-static inline void rotate(double s, double co, double e, double *se, double *ce)
-{
-    double sn, cs;
-    const double e2 = e * e;
-    if (e2 < 1e-6) {
-        /* |e| < 1e-3 (the usual case: e = h * omega): truncation below 1e-17, short chains */
-        sn = e - e * e2 * (1.0 / 6.0);
-        cs = 1.0 - 0.5 * e2 + e2 * e2 * (1.0 / 24.0);
-    } else if (e2 < 2.5e-3) {
-        /* |e| < 0.05: Taylor to e^9 / e^10 in Estrin form, truncation below 1e-17 */
-        const double e4 = e2 * e2;
-        sn = e * ((1.0 - e2 * (1.0 / 6.0)) + e4 * ((1.0 / 120.0) - e2 * (1.0 / 5040.0)) +
-                  e4 * e4 * (1.0 / 362880.0));
-        cs = (1.0 - 0.5 * e2) + e4 * ((1.0 / 24.0) - e2 * (1.0 / 720.0)) +
-             e4 * e4 * ((1.0 / 40320.0) - e2 * (1.0 / 3628800.0));
-    } else {
-        sn = sin(e);
-        cs = cos(e);
-    }
-    *se = s * cs + co * sn;
-    *ce = co * cs - s * sn;
-}
 
 typedef struct {
     const sim_flexible_joint_cache_t *c;
@@ -97,7 +75,7 @@ typedef struct {
 static inline void stage(const stage_ctx_t *k, const double *y, double V, double *dx)
 {
     double s, co;
-    rotate(k->s, k->co, (y[0] + y[2]) - k->phi, &s, &co);
+    sim_rotate(k->s, k->co, (y[0] + y[2]) - k->phi, &s, &co);
     eom(k->c, y, V, s, dx);
 }
 
@@ -117,7 +95,7 @@ void sim_flexible_joint_advance(const sim_flexible_joint_cache_t *c, double *x, 
     for (int i = 0; i < n; i++) {
         SIM_RK4_STEP(SIM_FLEXIBLE_JOINT_N, stage, &k, x, V, hs, x);
         double s, co;
-        rotate(k.s, k.co, (x[0] + x[2]) - k.phi, &s, &co); /* carried, resynced each call */
+        sim_rotate(k.s, k.co, (x[0] + x[2]) - k.phi, &s, &co); /* carried, resynced each call */
         k.phi = x[0] + x[2];
         k.s = s;
         k.co = co;

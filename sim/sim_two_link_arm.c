@@ -4,6 +4,7 @@
 #include <math.h>
 
 #include "sim_rk4_inline.h"
+#include "sim_rotate_inline.h"
 
 void sim_two_link_arm_defaults(sim_two_link_arm_t *p)
 {
@@ -84,30 +85,6 @@ void sim_two_link_arm_derivs(const void *params, const double *x, double Tm, dou
     eom(&k, x, clamp_t(p, Tm), sin(d), cos(d), sin(x[0]), sin(x[1]), dx);
 }
 
-/* sin and cos of base + e from those of base: e is the small change of an angle between RK4
- * stages (|e| = h |omega|); Taylor to e^9 / e^10 (error < 1e-17 for |e| < 0.05), libm beyond. */
-static inline void rotate(double s, double co, double e, double *se, double *ce)
-{
-    double sn, cs;
-    const double e2 = e * e;
-    if (e2 < 1e-6) {
-        /* |e| < 1e-3 (the usual case: e = h * omega): truncation below 1e-17, short chains */
-        sn = e - e * e2 * (1.0 / 6.0);
-        cs = 1.0 - 0.5 * e2 + e2 * e2 * (1.0 / 24.0);
-    } else if (e2 < 2.5e-3) {
-        /* |e| < 0.05: Taylor to e^9 / e^10 in Estrin form, truncation below 1e-17 */
-        const double e4 = e2 * e2;
-        sn = e * ((1.0 - e2 * (1.0 / 6.0)) + e4 * ((1.0 / 120.0) - e2 * (1.0 / 5040.0)) +
-                  e4 * e4 * (1.0 / 362880.0));
-        cs = (1.0 - 0.5 * e2) + e4 * ((1.0 / 24.0) - e2 * (1.0 / 720.0)) +
-             e4 * e4 * ((1.0 / 40320.0) - e2 * (1.0 / 3628800.0));
-    } else {
-        sn = sin(e);
-        cs = cos(e);
-    }
-    *se = s * cs + co * sn;
-    *ce = co * cs - s * sn;
-}
 
 typedef struct {
     coef_t k;
@@ -118,8 +95,8 @@ typedef struct {
 static inline void stage(const stage_ctx_t *c, const double *y, double Tm, double *dx)
 {
     double s1, c1, s2, c2;
-    rotate(c->s1, c->c1, y[0] - c->th1, &s1, &c1);
-    rotate(c->s2, c->c2, y[1] - c->th2, &s2, &c2);
+    sim_rotate(c->s1, c->c1, y[0] - c->th1, &s1, &c1);
+    sim_rotate(c->s2, c->c2, y[1] - c->th2, &s2, &c2);
     /* d = theta1 - theta2 by the angle-difference identities */
     eom(&c->k, y, Tm, s1 * c2 - c1 * s2, c1 * c2 + s1 * s2, s1, s2, dx);
 }
@@ -141,10 +118,10 @@ void sim_two_link_arm_advance(const sim_two_link_arm_t *p, double *x, double Tm,
         /* carry the sines and cosines to the new angles (resynchronised with libm at every call,
          * i.e. every control period or piece of one) */
         double s, co;
-        rotate(c.s1, c.c1, x[0] - c.th1, &s, &co);
+        sim_rotate(c.s1, c.c1, x[0] - c.th1, &s, &co);
         c.s1 = s;
         c.c1 = co;
-        rotate(c.s2, c.c2, x[1] - c.th2, &s, &co);
+        sim_rotate(c.s2, c.c2, x[1] - c.th2, &s, &co);
         c.s2 = s;
         c.c2 = co;
         c.th1 = x[0];

@@ -10,34 +10,10 @@
 
 #include <cmocka.h>
 
+#define TEST_RNG_SEED 0x9E3779B97F4A7C15ull
+#include "test_support.h"
+
 #include "tau/tau_pd.h"
-
-#define LSB (1.0 / 2147483648.0)
-
-static uint64_t rng_state = 0x9E3779B97F4A7C15ull;
-static uint64_t rng(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return rng_state;
-}
-/* uniform in [-1, 1) as Q31 */
-static int32_t rq31(void)
-{
-    return (int32_t)(uint32_t)(rng() >> 32);
-}
-
-static double q2d(int32_t x)
-{
-    return (double)x * LSB;
-}
-
-static tau_gain_t gain(int32_t m, int8_t s)
-{
-    tau_gain_t g = {m, s};
-    return g;
-}
 
 /* ------------------------------------------------------------------ tanh */
 

@@ -11,27 +11,13 @@
 
 #include <cmocka.h>
 
+#define TEST_RNG_SEED 0xA0761D6478BD642Full
+#include "test_support.h"
+
 #include "tau/tau_pid_tdf.h"
 
 #define FS 2147483648.0 /* raw units: signals are handled as their Q31 integers */
 
-static uint64_t rng_state = 0xA0761D6478BD642Full;
-static uint64_t rng(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return rng_state;
-}
-static int32_t rq31(void)
-{
-    return (int32_t)(uint32_t)(rng() >> 32);
-}
-static tau_gain_t gain(int32_t m, int8_t s)
-{
-    tau_gain_t g = {m, s};
-    return g;
-}
 static double sat_raw(double v)
 {
     return fmin(fmax(v, -FS), FS - 1.0);

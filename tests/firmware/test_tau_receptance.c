@@ -10,32 +10,13 @@
 
 #include <cmocka.h>
 
+#define TEST_RNG_SEED 0xD1B54A32D192ED03ull
+#include "test_support.h"
+
 #include "tau/tau_receptance.h"
 
-#define LSB (1.0 / 2147483648.0)
 #define NMAX TAU_RECEPTANCE_MAX_COORDS
 
-static uint64_t rng_state = 0xD1B54A32D192ED03ull;
-static uint64_t rng(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return rng_state;
-}
-static int32_t rq31(void)
-{
-    return (int32_t)(uint32_t)(rng() >> 32);
-}
-static double q2d(int32_t x)
-{
-    return (double)x * LSB;
-}
-static tau_gain_t gain(int32_t m, int8_t s)
-{
-    tau_gain_t g = {m, s};
-    return g;
-}
 static double sat1(double v)
 {
     return fmin(fmax(v, -1.0), 1.0 - LSB);

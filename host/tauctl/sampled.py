@@ -52,7 +52,7 @@ import scipy.linalg
 from .errors import ModelError, ScenarioError
 from .models import LinearPlant, fblin_coordinates, linear_plant
 from .scenario import Scenario
-from .spectrum import Root, _single_thread_blas
+from .spectrum import Root, _single_thread_blas, _union_groups
 
 __all__ = [
     "SampledLoop",
@@ -690,31 +690,17 @@ def _group(z: np.ndarray, bnd: np.ndarray) -> list[list[int]]:
     (the mean of a cluster is well conditioned). Distinct well-conditioned eigenvalues have
     bounds ~eps ||Phi|| and are never merged."""
     n = z.size
-    parent = list(range(n))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    if n:
-        dist = np.abs(z[:, None] - z[None, :])
-        mag = np.maximum(np.abs(z)[:, None], np.abs(z)[None, :])
-        tol = 10.0 * (bnd[:, None] + bnd[None, :]) + 1e-12 * np.maximum(mag, 1e-300)
-        # Eigenvalues whose error bound is not small against their modulus (the ill-conditioned
-        # ones deep inside the unit disc, |s| huge) are never merged: the bound says nothing.
-        ok = bnd < 1e-2 * np.abs(z)
-        close = (dist <= tol) & ok[:, None] & ok[None, :]
-        ii, jj = np.nonzero(np.triu(close, 1))
-        for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-            ri, rj = find(i), find(j)
-            if ri != rj:
-                parent[rj] = ri
-    out: dict[int, list[int]] = {}
-    for i in range(n):
-        out.setdefault(find(i), []).append(i)
-    return list(out.values())
+    if not n:
+        return []
+    dist = np.abs(z[:, None] - z[None, :])
+    mag = np.maximum(np.abs(z)[:, None], np.abs(z)[None, :])
+    tol = 10.0 * (bnd[:, None] + bnd[None, :]) + 1e-12 * np.maximum(mag, 1e-300)
+    # Eigenvalues whose error bound is not small against their modulus (the ill-conditioned
+    # ones deep inside the unit disc, |s| huge) are never merged: the bound says nothing.
+    ok = bnd < 1e-2 * np.abs(z)
+    close = (dist <= tol) & ok[:, None] & ok[None, :]
+    ii, jj = np.nonzero(np.triu(close, 1))
+    return _union_groups(n, zip(ii.tolist(), jj.tolist(), strict=True))
 
 
 # ----------------------------------------------------------------------------- time response

@@ -646,9 +646,8 @@ def _phase_step(dde: DDE, extent: float) -> float:
 
 
 # ---------------------------------------------------------------------------- main driver
-def _linkage(points: np.ndarray, tol: np.ndarray) -> list[list[int]]:
-    """Single-linkage groups: i ~ j when |p_i - p_j| <= max(tol_i, tol_j)."""
-    n = points.size
+def _union_groups(n: int, pairs) -> list[list[int]]:
+    """Connected components of 0..n-1 under the index pairs (union-find), in first-index order."""
     parent = list(range(n))
 
     def find(i: int) -> int:
@@ -657,16 +656,28 @@ def _linkage(points: np.ndarray, tol: np.ndarray) -> list[list[int]]:
             i = parent[i]
         return i
 
-    for i in range(n):
-        for j in range(i + 1, n):
-            if abs(points[i] - points[j]) <= max(tol[i], tol[j]):
-                ri, rj = find(i), find(j)
-                if ri != rj:
-                    parent[rj] = ri
+    for i, j in pairs:
+        ri, rj = find(i), find(j)
+        if ri != rj:
+            parent[rj] = ri
     groups: dict[int, list[int]] = {}
     for i in range(n):
         groups.setdefault(find(i), []).append(i)
     return list(groups.values())
+
+
+def _linkage(points: np.ndarray, tol: np.ndarray) -> list[list[int]]:
+    """Single-linkage groups: i ~ j when |p_i - p_j| <= max(tol_i, tol_j)."""
+    n = points.size
+    return _union_groups(
+        n,
+        (
+            (i, j)
+            for i in range(n)
+            for j in range(i + 1, n)
+            if abs(points[i] - points[j]) <= max(tol[i], tol[j])
+        ),
+    )
 
 
 def _hankel_roots(p: np.ndarray, m: int) -> np.ndarray:

@@ -19,7 +19,12 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tauctl", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="tauctl",
+        description="Delay-aware controllers from the paper to the motor driver: analysis, "
+        "quantization, firmware-in-the-loop simulation, verification, LCM and CAN links.",
+        epilog="Every command takes --json. Errors print 'error: ...' and exit with status 2.",
+    )
     parser.add_argument("--version", action="version", version=f"tauctl {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -182,21 +182,6 @@ def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
     return dataclasses.replace(sc, reference=ref, initial=ini, sensor=sen)
 
 
-def _pairs_within(pred: list[complex], got: list[complex], rtol: float) -> list[tuple]:
-    out = []
-    for p, q in identify.match_roots(pred, got):
-        if q is None:
-            out.append((p, None, False))
-            continue
-        ok = (
-            abs(q.real - p.real) <= rtol * abs(p.real) + 1e-12
-            and abs(q.imag - p.imag)
-            <= rtol * max(abs(p.imag), abs(p) if abs(p.imag) < 1e-9 else 0.0) + 1e-9
-        )
-        out.append((p, q, ok))
-    return out
-
-
 def _fmt(z: complex | None) -> str:
     if z is None:
         return "—"

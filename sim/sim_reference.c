@@ -67,6 +67,9 @@ void sim_reference_eval(const sim_ref_t *ref, double t, double r[5])
             r[0] = ref->velocity * tt;
             r[1] = ref->velocity;
         }
+        if (ref->hold > 0.0 && tt >= ref->hold) {
+            r[0] += A; /* a position step on top of steady sliding: a linear experiment */
+        }
         break;
     default:
         break;

@@ -9,7 +9,9 @@
  *                 whose derivatives up to the 4th vanish at both ends (the linearising controller
  *                 of Ochoa-Ortega et al. 2019 needs h*, h*', ..., h*''''); if hold > 0 it returns
  *                 to 0 the same way starting at t0 + T + hold (Sec. 6.3: T = 0.6 s, hold = 8 s)
- *   ramp          r = v (t - t0) for t >= t0 (constant reference velocity, Gupta et al. 2020)
+ *   ramp          r = v (t - t0) for t >= t0 (constant reference velocity, Gupta et al. 2020);
+ *                 if hold > 0, plus a step of A at t0 + hold (a small perturbation of the
+ *                 steady slide, the linear experiment `tauctl verify` runs on a friction stage)
  */
 #ifndef SIM_REFERENCE_H
 #define SIM_REFERENCE_H
@@ -28,7 +30,7 @@ typedef struct {
     double t0;        /* start [s] */
     double period;    /* square wave period [s] */
     double duration;  /* rest-to-rest transfer time T [s] */
-    double hold;      /* rest-to-rest dwell before the return [s]; 0 = no return */
+    double hold;      /* rest-to-rest dwell before the return; ramp: time of the step A [s] */
     double velocity;  /* ramp rate v [rad/s or m/s] */
 } sim_ref_t;
 

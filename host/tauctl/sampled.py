@@ -781,6 +781,8 @@ def reference(sc: Scenario, t: float) -> np.ndarray:
         if tt >= 0.0:
             r[0] = ref.velocity * tt
             r[1] = ref.velocity
+        if ref.hold > 0.0 and tt >= ref.hold:
+            r[0] += a  # position step on top of the slide
     return np.array(r)
 
 

@@ -174,7 +174,16 @@ def linear_regime(sc: Scenario, scale: float = LINEAR_SCALE) -> Scenario:
     if sc.reference.kind == "ramp":
         # A ramp's linear regime is the sliding equilibrium at the scenario's speed: keep the
         # speed, and start the stage already sliding at it (from rest it would stick first).
-        ref = dataclasses.replace(ref, velocity=sc.reference.velocity)
+        # The experiment is a small position step on the slide, once the start-up has died out
+        # (half the run): 1 % of the distance slid in 30 ms, so the velocity excursion stays
+        # ~5 % of the sliding speed at the stage's 163 rad/s (gupta2020: 2.5e-6 m; a 10x smaller
+        # step drowns its 2 % band in the fixed-point floor of the 0.1 m position scale).
+        ref = dataclasses.replace(
+            ref,
+            velocity=sc.reference.velocity,
+            amplitude=scale * sc.reference.velocity * 0.03,
+            hold=0.5 * sc.sim.duration,
+        )
         ini = dataclasses.replace(
             ini, qd=tuple(sc.reference.velocity for _ in sc.initial.qd) or ini.qd
         )
@@ -515,6 +524,12 @@ def _settle_pair(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult, pred
         kw.update(initial=y0, final=float(ref.amplitude))
     elif ref.kind == "none":
         kw.update(initial=y0, final=0.0)
+    elif ref.kind == "ramp" and ref.hold > 0 and ref.amplitude != 0:
+        # the step on the slide: settling of the tracking error from just after the step
+        t_step = ref.t0 + ref.hold
+        kw["t0"] = t_step
+        k = int(np.searchsorted(tp, t_step))
+        kw.update(initial=float(yp[k]), final=float(yp[-1]))
     else:
         # ramp / square: the tracking error's band is 2 % of its largest predicted excursion
         fin = float(yp[-1])
@@ -589,12 +604,20 @@ def _settling(v, sc, run, gains, delays, lin, lrun) -> None:
             f"({sp['band']:.2%} band), reported, not judged"
         )
         if sliding_lost:
-            v.settling_sim = v.settling_pred = None  # reported in the note, not judged
+            t_step = lin.reference.t0 + lin.reference.hold
+            after = lrun.t >= t_step
+            vmin_step = float(np.min(lrun.col("X_dot")[after])) if np.any(after) else 0.0
+            if not (lin.reference.hold > 0 and vmin_step > 0.0):
+                v.settling_sim = v.settling_pred = None  # reported in the note, not judged
+                v.notes.append(
+                    "settling not judged: the start-up leaves the sliding regime the linear "
+                    "model describes, and the step on the slide did not stay sliding either"
+                )
+                return
             v.notes.append(
-                "settling not judged: the start-up leaves the sliding regime the linear model "
-                "describes; the sliding equilibrium's roots are judged by the identification"
+                f"linear-regime experiment: a {lin.reference.amplitude:.3g} m step on the slide "
+                f"at t = {t_step:.3g} s (velocity stays >= {vmin_step:.3g} m/s)"
             )
-            return
         try:
             judged = _settle_pair(v, lin, lrun, sampled.predict(lin, firmware=lrun.firmware))
         except TauctlError as exc:

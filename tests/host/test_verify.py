@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tauctl import cli, scenario, verify
+from tauctl import cli, sampled, scenario, simulate, verify
 
 ROOT = Path(__file__).resolve().parents[2]
 SCN = ROOT / "scenarios"
@@ -43,6 +43,22 @@ def test_verify_judges_the_split_triple_root_through_its_cluster_mean():
     assert "mean of 3" in ident.detail
     sampled_mean = complex(np.mean(sorted(v.sampled, key=lambda z: abs(z + 28.55))[:3]))
     assert abs(sampled_mean.real + 28.5495) < 0.05  # the cluster mean barely moves
+
+
+def test_friction_stage_settling_is_judged_on_a_step_on_the_slide():
+    # Gupta et al.: from rest the LuGre stage sticks before it slides, which no linear model
+    # predicts; verify's linear experiment is a small position step on the steady slide instead.
+    sc = scenario.load(SCN / "gupta2020-pid-tdf-stable.toml")
+    lin = verify.linear_regime(sc)
+    assert lin.reference.kind == "ramp" and lin.reference.hold > 0 and lin.reference.amplitude > 0
+    res = simulate.simulate(lin)
+    # the simulator's reference (C, sim_reference_eval) and the model's (Python) agree exactly
+    ref = np.array([sampled.reference(lin, tk)[0] for tk in res.t])
+    assert np.array_equal(res.col("ref"), ref)
+    v = verify.verify_scenario(sc)
+    assert v.passed, [c for c in v.checks if not c.passed]
+    settle = next(c for c in v.checks if c.name.startswith("settling time"))
+    assert "linear-regime run" in settle.name
 
 
 def test_verify_checks_hopf_amplitude_on_the_limit_cycle_scenario():

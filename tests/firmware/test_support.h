@@ -41,4 +41,24 @@ static inline tau_gain_t gain(int32_t m, int8_t s)
     return g;
 }
 
+/* An input sequence that switches at random (1 in 64 steps) between regimes: small values, full
+ * range, the two rails, and holding the last value, so step-by-step comparisons cross every
+ * saturation and fast/slow-path boundary. */
+static inline int32_t regime_input(uint32_t *regime, int32_t last)
+{
+    if ((rng() & 63u) == 0u) {
+        *regime = (uint32_t)(rng() >> 40) % 4u;
+    }
+    switch (*regime) {
+    case 0:
+        return rq31() / 4096;
+    case 1:
+        return rq31();
+    case 2:
+        return (rng() & 1u) ? INT32_MAX : INT32_MIN;
+    default:
+        return last;
+    }
+}
+
 #endif /* TEST_SUPPORT_H */

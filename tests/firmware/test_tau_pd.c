@@ -363,23 +363,6 @@ static void test_pd_set_cfg_swaps_gains_and_keeps_history(void **state)
 }
 
 /* An input that switches between regimes: small, full-scale random, the extremes, a hold. */
-static int32_t regime_input(uint32_t *regime, int32_t last)
-{
-    if ((rng() & 63u) == 0u) {
-        *regime = (uint32_t)(rng() >> 40) % 4u;
-    }
-    switch (*regime) {
-    case 0:
-        return rq31() / 4096;
-    case 1:
-        return rq31();
-    case 2:
-        return (rng() & 1u) ? INT32_MAX : INT32_MIN;
-    default:
-        return last;
-    }
-}
-
 /* Clamp mode against an exact integer model of the sampled law, step by step, output AND status
  * bits: p = round_half_up((m_p·x + m_d·v) / 2^s) clamped to ±Q (SAT_OUT when clamped), delayed N
  * steps (DELAY_FILL for the first N), with resets and gain swaps in the run. This pins the

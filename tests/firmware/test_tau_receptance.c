@@ -213,23 +213,6 @@ static void test_receptance_rejects_bad_configs_with_their_error_codes(void **st
 }
 
 /* One input in one of four regimes (small, full scale, extremes, hold), switching now and then. */
-static int32_t regime_input(uint32_t *regime, int32_t last)
-{
-    if ((rng() & 63u) == 0u) {
-        *regime = (uint32_t)(rng() >> 40) % 4u;
-    }
-    switch (*regime) {
-    case 0:
-        return rq31() / 4096;
-    case 1:
-        return rq31();
-    case 2:
-        return (rng() & 1u) ? INT32_MAX : INT32_MIN;
-    default:
-        return last;
-    }
-}
-
 /* With two coordinates the step runs one of three kernels while its gate is open (chosen by the
  * common shift and whether a path sum can saturate at all); every other n runs the generic
  * loops. The same law with a third, zero-gain coordinate is generic: outputs and status bits

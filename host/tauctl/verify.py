@@ -268,6 +268,7 @@ def _rate_equivalent(sc: Scenario) -> Scenario:
 
 
 def _cluster_mean(center: complex, m: int, pool: list[complex]) -> complex | None:
+    """Mean of the m roots of `pool` nearest `center` (None if the pool has fewer)."""
     if len(pool) < m:
         return None
     near = sorted(pool, key=lambda z: abs(z - center))[:m]
@@ -481,11 +482,7 @@ def _targets(v: ScenarioVerdict, included: list[complex]) -> list[tuple[complex,
 
 def _estimate(group: tuple[complex, ...], ident: list[complex]) -> complex | None:
     """The identified counterpart of a group: the nearest root, or the mean of the m nearest."""
-    if len(ident) < len(group):
-        return None
-    c = complex(np.mean(group))
-    near = sorted(ident, key=lambda z: abs(z - c))[: len(group)]
-    return complex(np.mean(near))
+    return _cluster_mean(complex(np.mean(group)), len(group), ident)
 
 
 def _target_ok(group: tuple[complex, ...], q: complex | None, rtol: float) -> bool:

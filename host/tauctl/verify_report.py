@@ -134,10 +134,7 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
         ax.legend(fontsize=8)
         ax.set_title(v.name, fontsize=9)
         path = d / f"{v.name}-roots.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        r.figure(path, f"{v.name}: root map")
+        _emit(r, fig, path, f"{v.name}: root map")
     tr = v._traces
     if "chart" in tr:
         ch, op = tr["chart"]
@@ -163,10 +160,7 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
         ax.legend(fontsize=8, loc="upper right")
         ax.set_title(f"{v.name}: D-subdivision, stable region shaded", fontsize=9)
         path = d / f"{v.name}-chart.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        r.figure(path, f"{v.name}: stability chart with the operating point")
+        _emit(r, fig, path, f"{v.name}: stability chart with the operating point")
     if "nyquist" in tr:
         L, ms = tr["nyquist"]
         fig, ax = plt.subplots(figsize=(5, 5))
@@ -183,10 +177,7 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
         ax.set_ylabel("Im L")
         ax.legend(fontsize=8)
         path = d / f"{v.name}-nyquist.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        r.figure(path, f"{v.name}: Nyquist plot of the loop gain (Araujo Eq. 11)")
+        _emit(r, fig, path, f"{v.name}: Nyquist plot of the loop gain (Araujo Eq. 11)")
     if "y" in tr:
         fig, ax = plt.subplots(figsize=(7, 3.2))
         t, y = tr["y"]
@@ -208,7 +199,12 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
         ax.set_ylabel("response")
         ax.legend(fontsize=8)
         path = d / f"{v.name}-response.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        r.figure(path, f"{v.name}: time response")
+        _emit(r, fig, path, f"{v.name}: time response")
+
+
+def _emit(r: Report, fig, path: Path, caption: str) -> None:
+    """Save a figure beside the report and add it to the report."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    r.figure(path, caption)

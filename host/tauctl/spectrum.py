@@ -6,26 +6,33 @@ Method (the infinitesimal-generator approach of Breda, Maset and Vermiglio, SIAM
 1. **Seeds.** The solution operator's generator acts on functions on [-tau_max, 0]. It is
    discretised by collocation at the N+1 Chebyshev extremal points theta_j; the derivative rows are
    the Chebyshev differentiation matrix and the boundary row is A0 phi(0) + sum_k Ak p(-tau_k), with
-   p the interpolant (barycentric formula). The eigenvalues of this n(N+1) matrix approximate the
-   rightmost roots with spectral accuracy. N is chosen from the root-modulus bound below and grown
-   (x1.6) until the certificate closes.
+   p the interpolant (barycentric formula). Only the r outputs the delays read (the row space of
+   the stacked Ak) need a history, so the matrix has n + r N rows, with exactly the full
+   collocation's eigenvalues bar the differentiation block's own (:func:`ig_eigenvalues`). N starts
+   from the root-modulus bound below; a finer one (x1.6) only adds seeds.
 2. **Newton.** Each seed is refined by Newton's method on f(s) = det Delta(s),
-   Delta(s) = s I - A0 - sum_k Ak exp(-s tau_k), using f'/f = trace(Delta^-1 Delta').
-3. **Clusters.** Refined points closer than ``group_rtol`` are analysed together on a small circle:
-   the trapezoidal rule (spectrally accurate on a circle) gives the moments
+   Delta(s) = s I - A0 - sum_k Ak exp(-s tau_k), using f'/f = trace(Delta^-1 Delta') from one LU
+   per point and BLAS products (through the determinant lemma when the delays have low rank).
+3. **Clusters, only where ill-separated.** A first-order condition estimate (one SVD per point)
+   says which points a relative change within 10 ``multiple_tol`` could merge, or which may be
+   multiple; only those are analysed together on a small circle: the trapezoidal rule (spectrally
+   accurate on a circle) gives the moments
    p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds; p_0 is the number of roots inside
    (argument principle), p_1/p_0 their mean, and the Hankel pencil of p_0..p_{2m-1} the individual
-   roots (Kravanja-Sakurai-Van Barel). Roots of the pencil closer than ``cluster_rtol`` form one
-   reported root: the cluster mean, with multiplicity = their count. The mean of a cluster is well
+   roots (Kravanja-Sakurai-Van Barel). A cluster within ``multiple_tol`` of an exact m-fold root is
+   one reported root: the cluster mean, with multiplicity m. The mean of a cluster is well
    conditioned even when the individual roots (of an m-fold root perturbed by rounding) are not,
    so a triple root comes out as one accurate root of multiplicity 3, never as three poor ones.
+   The other points are simple roots, confirmed by the count of step 4.
 4. **Certificate.** Every root with Re s >= min_re satisfies |s| <= rho(|A0| + sum_k |Ak|
    exp(-min_re tau_k)) = Y (s is an eigenvalue of A0 + sum_k Ak exp(-s tau_k), and the spectral
    radius is monotone on nonnegative matrices). The number of roots in the rectangle
    [x_left, Y'] x [-Y', Y'] (Y' slightly above Y; x_left <= min_re, moved off any root) is the
    winding number of det Delta along its boundary, tracked by adaptive phase continuation (each
-   step below pi/6, every step checked by bisection). The result is certified when that number
-   equals the sum of the multiplicities found.
+   step below pi/6, every step checked by bisection; the upper half of the boundary suffices, the
+   coefficients being real). The result is certified when that number equals the sum of the
+   multiplicities found; if not, more seeds, then the contour analysis of every candidate group,
+   without recomputing what was found.
 
 Roots are returned sorted by descending real part (rightmost first); a conjugate pair lists the
 positive imaginary part first. The certificate is numerical (floating point, adaptive sampling),
@@ -34,16 +41,23 @@ not interval arithmetic.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import asdict, dataclass, field
 from math import comb
 
 import numpy as np
-import scipy.linalg
 
 from .dde import DDE
 from .errors import ModelError
-from .numerics import single_thread_blas, union_groups
+from .numerics import (
+    ContourError,
+    newton,
+    phase_change,
+    single_thread_blas,
+    union_groups,
+)
+from .numerics import disk_moments as circle_moments
 
 __all__ = [
     "Root",
@@ -200,8 +214,18 @@ class Spectrum:
 
 
 # ---------------------------------------------------------------------------- evaluation
+_CHUNK_BYTES = 24 * 1024**2  # working set of one batch of n x n complex matrices
+
+
 class _Evaluator:
-    """Batched Delta(s), Delta'(s) and derived quantities for one (balanced) DDE."""
+    """Batched Delta(s), Delta'(s) and derived quantities for one (balanced) DDE.
+
+    Delta at p points is one (p, k) x (k, n^2) product (BLAS) instead of a loop over delays;
+    f'/f = trace(Delta^-1 Delta') is trace(Delta^-1) + sum_k tau_k e^{-s tau_k}
+    <vec Delta^-1, vec Ak^T>: one LU (inverse) per point and one more product, never the n
+    right-hand sides of Delta^-1 Delta'. Batches are cut so that no more than about 24 MB of
+    matrices is live at once.
+    """
 
     def __init__(self, dde: DDE) -> None:
         n = dde.n
@@ -218,62 +242,204 @@ class _Evaluator:
         return obj
 
     def _init(self, a0: np.ndarray, taus: np.ndarray, mats: np.ndarray) -> None:
-        self.n = a0.shape[0]
+        n = a0.shape[0]
+        self.n = n
         self.a0 = a0
         self.taus = taus
         self.mats = mats
-        self.eye = np.eye(self.n)
+        k = taus.size
+        self.mats2 = mats.reshape(k, n * n).astype(complex)
+        self.matsT2 = np.ascontiguousarray(mats.transpose(0, 2, 1)).reshape(k, n * n)
+        self.eye = np.eye(n)
+        self.a0flat = a0.reshape(1, n * n)
         self.norm0 = float(np.linalg.norm(self.a0, 2))
         self.normk = np.array([np.linalg.norm(a, 2) for a in self.mats])
         self.count = 0
+        self.chunk = max(1, _CHUNK_BYTES // (3 * 16 * n * n))
+        self.fast = _LowRank.build(self)
+
+    def _batches(self, s: np.ndarray):
+        for i in range(0, s.size, self.chunk):
+            yield slice(i, min(i + self.chunk, s.size))
 
     def delta(self, s: np.ndarray) -> np.ndarray:
         s = np.atleast_1d(np.asarray(s, dtype=complex))
         self.count += s.size
-        d = s[:, None, None] * self.eye - self.a0
+        n = self.n
         if self.taus.size:
-            e = np.exp(-np.outer(s, self.taus))  # (p, k)
-            d = d - np.einsum("pk,kij->pij", e, self.mats)
-        return d
+            d = np.exp(-np.outer(s, self.taus)) @ self.mats2
+            d += self.a0flat
+            np.negative(d, out=d)
+        else:
+            d = np.broadcast_to(-self.a0flat, (s.size, n * n)).astype(complex)
+        d[:, :: n + 1] += s[:, None]
+        return d.reshape(s.size, n, n)
 
     def ddelta(self, s: np.ndarray) -> np.ndarray:
         s = np.atleast_1d(np.asarray(s, dtype=complex))
         d = np.broadcast_to(self.eye.astype(complex), (s.size, self.n, self.n)).copy()
         if self.taus.size:
             e = np.exp(-np.outer(s, self.taus)) * self.taus
-            d = d + np.einsum("pk,kij->pij", e, self.mats)
+            d += (e @ self.mats2).reshape(s.size, self.n, self.n)
         return d
 
     def logderiv(self, s: np.ndarray) -> np.ndarray:
         """trace(Delta^-1 Delta') = (det Delta)'/det Delta, batched."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        out = np.empty(s.size, dtype=complex)
+        for sl in self._batches(s):
+            out[sl] = self._logderiv(s[sl])
+        return out
+
+    def _logderiv(self, s: np.ndarray) -> np.ndarray:
+        if self.fast is not None:
+            self.count += s.size
+            return self.fast.logderiv(s)
+        return self._logderiv_direct(s)
+
+    def _logderiv_direct(self, s: np.ndarray) -> np.ndarray:
         d = self.delta(s)
-        dp = self.ddelta(s)
         try:
-            x = np.linalg.solve(d, dp)
+            inv = np.linalg.inv(d)
         except np.linalg.LinAlgError:
             # An exactly singular Delta (s is a root to the last bit): f'/f is infinite there.
-            out = np.empty(d.shape[0], dtype=complex)
-            for i, (a, b) in enumerate(zip(d, dp, strict=True)):
+            inv = np.empty_like(d)
+            for i in range(s.size):
                 try:
-                    out[i] = np.trace(np.linalg.solve(a, b))
+                    inv[i] = np.linalg.inv(d[i])
                 except np.linalg.LinAlgError:
-                    out[i] = np.inf
-            return out
-        return np.trace(x, axis1=1, axis2=2)
+                    inv[i] = np.inf
+        tr = np.trace(inv, axis1=1, axis2=2)
+        if self.taus.size:
+            e = np.exp(-np.outer(s, self.taus)) * self.taus
+            tr = tr + np.sum((inv.reshape(s.size, -1) @ self.matsT2.T) * e, axis=1)
+        return tr
+
+    def logderiv_direct(self, s: np.ndarray) -> np.ndarray:
+        """f'/f through the n x n LU at every point (the accuracy of the final polish)."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        out = np.empty(s.size, dtype=complex)
+        for sl in self._batches(s):
+            out[sl] = self._logderiv_direct(s[sl])
+        return out
 
     def phase(self, s: np.ndarray) -> np.ndarray:
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        out = np.empty(s.size)
+        for sl in self._batches(s):
+            if self.fast is not None:
+                self.count += s[sl].size
+                out[sl] = self.fast.phase(s[sl])
+            else:
+                out[sl] = self._phase_direct(s[sl])
+        return out
+
+    def _phase_direct(self, s: np.ndarray) -> np.ndarray:
         sign, _ = np.linalg.slogdet(self.delta(s))
         return np.angle(sign)
+
+    def scale(self, s: np.ndarray) -> np.ndarray:
+        """|s| + ||A0|| + sum_k ||Ak|| |exp(-s tau_k)|: the size of the terms of Delta(s)."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        sc = np.abs(s) + self.norm0
+        if self.taus.size:
+            sc = sc + np.abs(np.exp(-np.outer(s, self.taus))) @ self.normk
+        return sc
 
     def sigma_min(self, s: complex) -> float:
         return float(np.linalg.svd(self.delta(np.array([s]))[0], compute_uv=False)[-1])
 
     def backward_error(self, s: complex) -> float:
-        scale = abs(s) + self.norm0
-        if self.taus.size:
-            scale += float(np.sum(self.normk * np.abs(np.exp(-s * self.taus))))
+        scale = float(self.scale(np.array([s]))[0])
         res = self.sigma_min(s)
         return res / scale if scale > 0 else res
+
+    def backward_errors(self, s: np.ndarray) -> np.ndarray:
+        """sigma_min(Delta(s)) / scale(s) for each point (batched SVD)."""
+        s = np.atleast_1d(np.asarray(s, dtype=complex))
+        out = np.empty(s.size)
+        for sl in self._batches(s):
+            sv = np.linalg.svd(self.delta(s[sl]), compute_uv=False)
+            out[sl] = sv[:, -1]
+        sc = self.scale(s)
+        return np.where(sc > 0, out / np.where(sc > 0, sc, 1.0), out)
+
+
+class _LowRank:
+    """det Delta and its log-derivative through the delays' low rank (for n >= 8).
+
+    With A0 = X Lambda X^-1 (diagonalisable, well-conditioned eigenvectors) and Ak = Uk V^T
+    (V: the r-dimensional row space of the stacked Ak), the determinant lemma gives
+    det Delta(s) = prod_i (s - lambda_i) det(I_r - G(s)),
+    G(s) = sum_k e^{-s tau_k} P diag(1 / (s - lambda)) Qk, P = V^T X, Qk = X^-1 Uk,
+    so the phase and f'/f = sum_i 1/(s - lambda_i) - trace((I - G)^-1 G') cost O(n r^2 k) per
+    point instead of an n x n LU. Used only when r <= n / 3, cond(X) <= 1e4 and it agrees with
+    the direct evaluation to 1e-9 at test points; roots found with it are polished with the
+    direct evaluation, and every contour count is the same function evaluated either way.
+    """
+
+    @classmethod
+    def build(cls, ev: _Evaluator) -> _LowRank | None:
+        n = ev.n
+        if n < 8 or ev.taus.size == 0:
+            return None
+        stacked = ev.mats.reshape(-1, n)
+        _, sv, vh = np.linalg.svd(stacked, full_matrices=False)
+        if sv.size == 0 or sv[0] == 0.0:
+            return None
+        r = int(np.sum(sv > 1e-13 * sv[0]))
+        if 3 * r > n:
+            return None
+        try:
+            lam, x = np.linalg.eig(ev.a0)
+            cond = np.linalg.cond(x)
+            if not np.isfinite(cond) or cond > 1e4:
+                return None
+            xi = np.linalg.inv(x)
+        except np.linalg.LinAlgError:  # pragma: no cover
+            return None
+        v = vh[:r].T
+        obj = cls.__new__(cls)
+        obj.lam = lam
+        obj.p = v.T @ x  # (r, n)
+        obj.q = np.concatenate([xi @ (a @ v) for a in ev.mats], axis=1)  # (n, k r)
+        obj.r = r
+        obj.taus = ev.taus
+        obj.k = ev.taus.size
+        # self-test against the direct evaluation on a circle around the spectrum of A0
+        rad = 1.0 + np.max(np.abs(lam))
+        test = rad * np.exp(1j * (0.3 + 2.0 * np.pi * np.arange(5) / 5.0))
+        a, b = obj.logderiv(test), ev._logderiv_direct(test)
+        if not np.all(np.abs(a - b) <= 1e-9 * np.maximum(np.abs(b), 1.0 / rad)):
+            return None
+        return obj
+
+    def _g(self, s: np.ndarray, deriv: bool):
+        w = 1.0 / (s[:, None] - self.lam[None, :])  # (p, n)
+        h = (self.p[None, :, :] * w[:, None, :]) @ self.q  # (p, r, k r)
+        h = h.reshape(s.size, self.r, self.k, self.r)
+        e = np.exp(-np.outer(s, self.taus))  # (p, k)
+        g = np.einsum("pk,pakb->pab", e, h)
+        if not deriv:
+            return w, g, None
+        h2 = (self.p[None, :, :] * (w * w)[:, None, :]) @ self.q
+        h2 = h2.reshape(s.size, self.r, self.k, self.r)
+        gp = -np.einsum("pk,pakb->pab", e * self.taus, h) - np.einsum("pk,pakb->pab", e, h2)
+        return w, g, gp
+
+    def phase(self, s: np.ndarray) -> np.ndarray:
+        w, g, _ = self._g(s, False)
+        sign, _ = np.linalg.slogdet(np.eye(self.r) - g)
+        return np.angle(sign * np.prod(np.exp(-1j * np.angle(w)), axis=1))
+
+    def logderiv(self, s: np.ndarray) -> np.ndarray:
+        w, g, gp = self._g(s, True)
+        m = np.eye(self.r) - g
+        try:
+            x = np.linalg.solve(m, gp)
+        except np.linalg.LinAlgError:
+            x = np.full_like(gp, np.inf)
+        return np.sum(w, axis=1) - np.trace(x, axis1=1, axis2=2)
 
 
 def _balanced(dde: DDE) -> DDE:
@@ -283,6 +449,8 @@ def _balanced(dde: DDE) -> DDE:
         total = total + np.abs(a)
     if dde.n == 1 or not np.any(total):
         return dde
+    import scipy.linalg  # lazy: importing tauctl.spectrum stays cheap
+
     _, (scale, _) = scipy.linalg.matrix_balance(total, permute=False, separate=True)
     scale = np.where(scale > 0, scale, 1.0)
     t = np.diag(scale)
@@ -298,34 +466,55 @@ def root_bound(dde: DDE, min_re: float) -> float:
     entrywise, so |s| <= rho(M(s)) <= rho of that nonnegative matrix. The bound is the smallest
     over T = I and the (well-conditioned) eigenvector bases of A0 and of A0 + sum Ak.
     """
-    a0 = np.asarray(dde.A0, dtype=float)
-    expo = [-min_re * tau for tau, _ in dde.delays]
-    if any(e > 700 for e in expo):
-        return float("inf")
-    cands: list[np.ndarray | None] = [None]
-    for m in (a0, dde.undelayed()):
-        try:
-            _, v = np.linalg.eig(m)
-        except np.linalg.LinAlgError:  # pragma: no cover
-            continue
-        if np.isfinite(np.linalg.cond(v)) and np.linalg.cond(v) < 1e8:
-            cands.append(v)
-    best = float("inf")
-    for v in cands:
-        if v is None:
-            p = np.abs(a0)
-            mats = [np.abs(a) for _, a in dde.delays]
-        else:
-            vi = np.linalg.inv(v)
-            p = np.abs(vi @ a0 @ v)
-            mats = [np.abs(vi @ a @ v) for _, a in dde.delays]
-        for e, a in zip(expo, mats, strict=True):
-            p = p + a * np.exp(e)
-        rho = float(np.max(np.abs(np.linalg.eigvals(p)))) if p.size else 0.0
-        # the transform is computed in floating point: pad by its rounding (cond * eps)
-        pad = 1.0 + (1e3 * _EPS * np.linalg.cond(v) if v is not None else 0.0)
-        best = min(best, rho * pad)
-    return best
+    return _Bounder(dde)(min_re)
+
+
+class _Bounder:
+    """:func:`root_bound` for one system at many lines: the transformed |T^-1 Ak T| once."""
+
+    def __init__(self, dde: DDE) -> None:
+        a0 = np.asarray(dde.A0, dtype=float)
+        self.taus = np.array([tau for tau, _ in dde.delays], dtype=float)
+        cands: list[np.ndarray | None] = [None]
+        for m in (a0, dde.undelayed()):
+            try:
+                _, v = np.linalg.eig(m)
+            except np.linalg.LinAlgError:  # pragma: no cover
+                continue
+            cond = np.linalg.cond(v)
+            if np.isfinite(cond) and cond < 1e8:
+                cands.append(v)
+        self.terms = []
+        for v in cands:
+            if v is None:
+                p = np.abs(a0)
+                mats = [np.abs(a) for _, a in dde.delays]
+                pad = 1.0
+            else:
+                vi = np.linalg.inv(v)
+                p = np.abs(vi @ a0 @ v)
+                mats = [np.abs(vi @ a @ v) for _, a in dde.delays]
+                # the transform is computed in floating point: pad by its rounding (cond * eps)
+                pad = 1.0 + 1e3 * _EPS * np.linalg.cond(v)
+            self.terms.append((p, mats, pad))
+        self.memo: dict[float, float] = {}
+
+    def __call__(self, min_re: float) -> float:
+        min_re = float(min_re)
+        if min_re in self.memo:
+            return self.memo[min_re]
+        expo = -min_re * self.taus
+        if np.any(expo > 700):
+            return float("inf")
+        best = float("inf")
+        for p0, mats, pad in self.terms:
+            p = p0.copy()
+            for e, a in zip(expo, mats, strict=True):
+                p += a * np.exp(e)
+            rho = float(np.max(np.abs(np.linalg.eigvals(p)))) if p.size else 0.0
+            best = min(best, rho * pad)
+        self.memo[min_re] = best
+        return best
 
 
 def backward_error(dde: DDE, s: complex) -> float:
@@ -361,13 +550,34 @@ def _bary_row(x: np.ndarray, xi: float) -> np.ndarray:
     return t / np.sum(t)
 
 
+def _delay_row_space(dde: DDE) -> np.ndarray:
+    """Orthonormal basis V (n x r) of the row space of the stacked delay matrices [A1; ...; Ak]:
+    every Ak = Ak V V^T, so the delayed terms only ever see the r outputs V^T x."""
+    if not dde.delays:
+        return np.zeros((dde.n, 0))
+    stacked = np.vstack([a for _, a in dde.delays])
+    _, sv, vh = np.linalg.svd(stacked, full_matrices=False)
+    if sv.size == 0 or sv[0] == 0.0:
+        return np.zeros((dde.n, 0))
+    r = int(np.sum(sv > 1e-13 * sv[0]))
+    return vh[:r].T.copy()
+
+
 def ig_eigenvalues(dde: DDE, N: int) -> np.ndarray:
     """Eigenvalues of the Chebyshev collocation of the infinitesimal generator (index N).
 
-    The interval [-tau_max, 0] is mapped to [-1, 1] (x = 1 + 2 theta / tau_max); the matrix has
-    n (N + 1) rows. Returns all its eigenvalues [1/s], unsorted. For an ODE (tau_max = 0) returns
-    the eigenvalues of A0 + sum Ak.
+    The interval [-tau_max, 0] is mapped to [-1, 1] (x = 1 + 2 theta / tau_max). Only the r
+    outputs y = V^T x that the delayed terms read need a history (V: the row space of the
+    stacked Ak, r <= n; one input per actuator for the papers' loops), so the collocated
+    state is (x(t), y(theta_1), ..., y(theta_N)): a matrix of n + r N rows instead of
+    n (N + 1). Its eigenvalues are exactly those of the full collocation except (n - r) N
+    copies of the differentiation block's own eigenvalues, which belong to histories that
+    never feed back (the full matrix is block triangular in the split x = V y + W z).
+    Returns them [1/s], unsorted. For an ODE (tau_max = 0) returns the eigenvalues of
+    A0 + sum Ak.
     """
+    import scipy.linalg
+
     tau_max = dde.tau_max
     n = dde.n
     if tau_max == 0.0:
@@ -376,46 +586,29 @@ def ig_eigenvalues(dde: DDE, N: int) -> np.ndarray:
         raise ModelError(f"N: expected a discretisation index >= 2, got {N}")
     scale = 2.0 / tau_max  # time unit in which tau_max = 2 and theta in [-2, 0] <-> x in [-1, 1]
     x, d = _cheb(N)
-    big = np.kron(d, np.eye(n))
-    row = np.zeros((n, n * (N + 1)))
-    row[:, :n] += dde.A0 / scale
+    v = _delay_row_space(dde)
+    r = v.shape[1]
+    big = np.zeros((n + r * N, n + r * N))
+    big[:n, :n] = dde.A0 / scale
     for tau, a in dde.delays:
         ell = _bary_row(x, 1.0 - tau * scale)
-        row += np.kron(ell[None, :], a / scale)
-    big[:n, :] = row
+        big[:n, :n] += ell[0] * a / scale
+        big[:n, n:] += np.kron(ell[None, 1:], (a @ v) / scale)
+    big[n:, :n] = np.kron(d[1:, :1], v.T)
+    big[n:, n:] = np.kron(d[1:, 1:], np.eye(r))
     return scipy.linalg.eigvals(big, check_finite=False) * scale
 
 
 # ---------------------------------------------------------------------------- Newton
-def _newton(ev: _Evaluator, seeds: np.ndarray, maxit: int = 60) -> tuple[np.ndarray, np.ndarray]:
-    """Batched Newton on det Delta; returns the points and a 'settled' flag per seed."""
-    s = np.array(seeds, dtype=complex)
-    active = np.ones(s.size, dtype=bool)
-    last = np.full(s.size, np.inf)
-    for _ in range(maxit):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        with np.errstate(all="ignore"):
-            g = ev.logderiv(s[idx])
-            step = 1.0 / g
-        bad = ~np.isfinite(step)
-        step[bad] = 0.0
-        mag = np.abs(step)
-        # Damp wild steps (more than 10x the previous one): keep Newton local to its seed.
-        wild = np.isfinite(last[idx]) & (mag > 10.0 * last[idx]) & (mag > 1e-8)
-        step[wild] *= 10.0 * last[idx][wild] / mag[wild]
-        s[idx] = s[idx] - step
-        tiny = mag <= 4.0 * _EPS * np.maximum(1.0, np.abs(s[idx]))
-        stall = (
-            np.isfinite(last[idx])
-            & (mag >= last[idx])
-            & (mag < 1e-6 * np.maximum(1.0, np.abs(s[idx])))
-        )
-        done = bad | tiny | stall
-        last[idx] = mag
-        active[idx[done]] = False
-    return s, ~active
+def _newton(
+    ev: _Evaluator, seeds: np.ndarray, maxit: int = 60, return_steps: bool = False
+) -> tuple[np.ndarray, ...]:
+    """Batched Newton on det Delta (:func:`tauctl.numerics.newton`); returns the points and a
+    'settled' flag per seed (and, with ``return_steps``, the last step's size)."""
+    s, settled, last = newton(ev.logderiv, seeds, maxit)
+    if return_steps:
+        return s, settled, last
+    return s, settled
 
 
 def refine_root(dde: DDE, s0: complex, multiplicity: int = 1, maxit: int = 60) -> complex:
@@ -424,7 +617,7 @@ def refine_root(dde: DDE, s0: complex, multiplicity: int = 1, maxit: int = 60) -
     s = complex(s0)
     for _ in range(maxit):
         with np.errstate(all="ignore"):
-            g = ev.logderiv(np.array([s]))[0]
+            g = ev.logderiv_direct(np.array([s]))[0]
         if not np.isfinite(g) or g == 0:
             break
         step = multiplicity / g
@@ -444,28 +637,10 @@ def _disk_moments(
     mmax: int = 8192,
     with_points: bool = False,
 ):
-    """p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds for k = 0..kmax (trapezoid)."""
-    prev = None
-    m = m0
-    while True:
-        theta = 2.0 * np.pi * (np.arange(m) + 0.5) / m
-        w = np.exp(1j * theta)
-        with np.errstate(all="ignore"):
-            g = ev.logderiv(c + r * w)
-        if not np.all(np.isfinite(g)):
-            bad = np.full(kmax + 1, np.nan, dtype=complex)
-            return (bad, False, m) if with_points else (bad, False)
-        base = r * w * g
-        p = np.array([np.mean(base * w**k) for k in range(kmax + 1)])
-        if prev is not None:
-            err = np.max(np.abs(p - prev))
-            near = abs(p[0].real - round(p[0].real)) < 1e-3 and abs(p[0].imag) < 1e-3
-            if err < 1e-9 * max(1.0, np.max(np.abs(p))) and near:
-                return (p, True, m) if with_points else (p, True)
-        if m >= mmax:
-            return (p, False, m) if with_points else (p, False)
-        prev = p
-        m *= 2
+    """p_k = (1/2 pi i) oint ((s-c)/r)^k trace(Delta^-1 Delta') ds for k = 0..kmax (trapezoid,
+    :func:`tauctl.numerics.disk_moments`)."""
+    p, ok, m = circle_moments(ev.logderiv, c, r, kmax, m0, mmax)
+    return (p, ok, m) if with_points else (p, ok)
 
 
 def _trapezoid_moments(
@@ -503,66 +678,36 @@ class _OnContour(Exception):
     pass
 
 
-def _wrap(x: np.ndarray) -> np.ndarray:
-    return np.angle(np.exp(1j * x))
-
-
 def _winding(ev: _Evaluator, corners: list[complex], h0: float, budget: int = 400_000) -> int:
-    """Winding number of det Delta around the closed polygon through ``corners``.
+    """Winding number of det Delta around the closed polygon through ``corners``."""
+    return int(round(_phase_change(ev, corners + corners[:1], h0, budget) / (2.0 * np.pi)))
 
-    Adaptive phase continuation: every step must change the phase by less than pi/6, and every
-    step is checked once by bisection (the two halves must add up to the whole and stay below
-    pi/6); only the steps that fail are refined further.
+
+def _rectangle_count(ev: _Evaluator, x0: float, x1: float, y0: float, y1: float, h0: float) -> int:
+    """Roots of det Delta in the open rectangle, by the argument principle.
+
+    The coefficients are real, so det Delta(conj s) = conj det Delta(s): on a rectangle
+    symmetric about the real axis the lower half of the boundary changes the phase exactly as
+    much as the upper half, and det Delta is real where the boundary crosses the axis. The
+    count is then the phase change along the upper half (from (x1, 0) up, across, down to
+    (x0, 0)) divided by pi, at half the evaluations.
     """
-    total = 0.0
-    lim = np.pi / 6
-    start = ev.count
-    for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
-        length = abs(b - a)
-        if length == 0:
-            continue
-        k = max(16, int(np.ceil(length / h0)))
-        if k > budget:
-            raise _OnContour()
-        t = np.linspace(0.0, 1.0, k + 1)
-        ph = ev.phase(a + (b - a) * t)
-        verified = np.zeros(k, dtype=bool)
-        tiny = 1e-13 * max(1.0, abs(a), abs(b)) / length
-        for _ in range(400):
-            if ev.count - start > budget:
-                raise _OnContour()
-            dph = _wrap(np.diff(ph))
-            bad = np.abs(dph) > lim
-            todo = bad | ~verified
-            if not np.any(todo):
-                break
-            idx = np.flatnonzero(todo)
-            if np.min(np.diff(t)[idx]) < tiny:
-                raise _OnContour()
-            mid = 0.5 * (t[idx] + t[idx + 1])
-            pm = ev.phase(a + (b - a) * mid)
-            d1 = _wrap(pm - ph[idx])
-            d2 = _wrap(ph[idx + 1] - pm)
-            good = (
-                ~bad[idx]
-                & (np.abs(d1 + d2 - dph[idx]) < 1e-6)
-                & (np.abs(d1) <= lim)
-                & (np.abs(d2) <= lim)
-            )
-            # insert the midpoints; both halves of a consistent step are accepted
-            refined = np.zeros(t.size - 1, dtype=bool)
-            refined[idx] = True
-            vals = verified.copy()
-            vals[idx] = good
-            verified = np.repeat(vals, 1 + refined.astype(int))
-            t_new = np.concatenate([t, mid])
-            order = np.argsort(t_new, kind="stable")
-            t = t_new[order]
-            ph = np.concatenate([ph, pm])[order]
-        else:
-            raise _OnContour()
-        total += float(np.sum(_wrap(np.diff(ph))))
-    return int(round(total / (2.0 * np.pi)))
+    if y0 == -y1 and y1 > 0:
+        path = [complex(x1, 0.0), complex(x1, y1), complex(x0, y1), complex(x0, 0.0)]
+        half = _phase_change(ev, path, h0) / np.pi
+        if abs(half - round(half)) < 0.25:
+            return int(round(half))
+    corners = [complex(x0, y0), complex(x1, y0), complex(x1, y1), complex(x0, y1)]
+    return _winding(ev, corners, h0)
+
+
+def _phase_change(ev: _Evaluator, path: list[complex], h0: float, budget: int = 400_000) -> float:
+    """Continuous change of arg det Delta along the polyline through ``path`` [rad]
+    (:func:`tauctl.numerics.phase_change`)."""
+    try:
+        return phase_change(ev.phase, path, h0, budget=budget)
+    except ContourError as exc:
+        raise _OnContour() from exc
 
 
 def count_roots_in_rectangle(dde: DDE, x0: float, x1: float, y0: float, y1: float) -> int:
@@ -572,9 +717,8 @@ def count_roots_in_rectangle(dde: DDE, x0: float, x1: float, y0: float, y1: floa
     """
     ev = _Evaluator(_balanced(dde))
     h0 = _phase_step(dde, max(abs(x1 - x0), abs(y1 - y0)))
-    corners = [complex(x0, y0), complex(x1, y0), complex(x1, y1), complex(x0, y1)]
     try:
-        return _winding(ev, corners, h0)
+        return _rectangle_count(ev, x0, x1, y0, y1, h0)
     except _OnContour as exc:
         raise ModelError("contour: a root lies on the boundary of the rectangle") from exc
 
@@ -608,6 +752,8 @@ def _hankel_roots(p: np.ndarray, m: int) -> np.ndarray:
         return np.array([p[1] / p[0]])
     h0 = np.array([[p[i + j] for j in range(m)] for i in range(m)])
     h1 = np.array([[p[i + j + 1] for j in range(m)] for i in range(m)])
+    import scipy.linalg
+
     return scipy.linalg.eigvals(h1, h0)
 
 
@@ -724,29 +870,123 @@ def _structured_distance(ev: _Evaluator, c: complex, r: float, m: int, npts: int
 _MAX_CLUSTER = 6  # larger groups are never tested as one multiple root
 
 
+def _unique(points: np.ndarray) -> np.ndarray:
+    """One point per root, rightmost first (several seeds often converge to one simple root)."""
+    uniq: list[complex] = []
+    for p in points[np.argsort(-points.real, kind="stable")]:
+        if all(abs(p - q) > 1e-9 * max(1.0, abs(p)) for q in uniq):
+            uniq.append(complex(p))
+    return np.array(uniq, dtype=complex)
+
+
+def _conditioning(ev: _Evaluator, pts: np.ndarray) -> dict[str, np.ndarray]:
+    """First-order conditioning of each point as a simple root (one batched SVD of Delta).
+
+    With u, v the singular vectors of the smallest singular value sigma_n of Delta(s), a
+    perturbation dDelta moves a simple root by -u^H dDelta v / (u^H Delta' v) to first order, so
+    ``gs`` = |u^H Delta'(s) v| / scale(s) is the root's sensitivity to relative normwise changes of
+    the coefficients, ``newton`` = sigma_n / |u^H Delta' v| its distance from the exact root, and
+    ``floor`` = 16 eps / gs the accuracy attainable at all. ``second`` = sigma_(n-1) / scale is
+    small when the root may be semisimple multiple (two independent null vectors).
+    """
+    out = {k: np.empty(pts.size) for k in ("gs", "newton", "floor", "second", "resid")}
+    for sl in ev._batches(pts):
+        s = pts[sl]
+        u, sv, vh = np.linalg.svd(ev.delta(s))
+        uu = u[:, :, -1]
+        vv = vh[:, -1, :].conj()
+        g = np.abs(np.einsum("pi,pij,pj->p", uu.conj(), ev.ddelta(s), vv))
+        sc = ev.scale(s)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["gs"][sl] = g / sc
+            out["newton"][sl] = np.where(g > 0, sv[:, -1] / g, np.inf)
+            out["floor"][sl] = np.where(g > 0, 16.0 * _EPS * sc / g, np.inf)
+        out["second"][sl] = sv[:, -2] / sc if ev.n > 1 else np.inf
+        out["resid"][sl] = sv[:, -1]
+    return out
+
+
+def _triage(
+    pts: np.ndarray, info: dict[str, np.ndarray], cand_rtol: float, multiple_tol: float
+) -> tuple[list[int], list[list[int]]]:
+    """Split distinct points into well-separated simple roots and groups needing the cluster
+    analysis. A point is a simple root that needs no contour when
+
+    - it is well conditioned (attainable accuracy ``floor`` <= 1e-8 relative) and not possibly
+      semisimple multiple (``second`` > sqrt(eps));
+    - for every other point within ``cand_rtol`` relative, the relative normwise change of the
+      coefficients that would move the two roots together to first order,
+      eta = |p_i - p_j| / 2 * min(gs_i, gs_j), exceeds 10 * multiple_tol. The structured
+      distance (:attr:`Root.distance`) is at least the normwise one, and first order
+      overestimates the distance to an m-fold root by at most m <= 6, so such a pair can never
+      be reported as one multiple root: the contour analysis would only confirm the split.
+
+    Returns (simple point indices, groups of indices for the cluster analysis).
+    """
+    mag = np.maximum(1.0, np.abs(pts))
+    bad = (info["floor"] > 1e-8 * mag) | (info["second"] <= np.sqrt(_EPS))
+    near = np.abs(pts[:, None] - pts[None, :]) <= cand_rtol * np.maximum(mag[:, None], mag[None, :])
+    eta = (
+        0.5
+        * np.abs(pts[:, None] - pts[None, :])
+        * np.minimum(info["gs"][:, None], info["gs"][None, :])
+    )
+    close = near & (eta <= 10.0 * multiple_tol)
+    np.fill_diagonal(close, False)
+    ii, jj = np.nonzero(np.triu(close, 1))
+    simple: list[int] = []
+    groups: list[list[int]] = []
+    for g in union_groups(pts.size, zip(ii.tolist(), jj.tolist(), strict=True)):
+        if len(g) == 1 and not bad[g[0]]:
+            simple.append(g[0])
+        else:
+            groups.append(g)
+    return simple, groups
+
+
 def _analyse(
     ev: _Evaluator,
     points: np.ndarray,
     xmin: float,
     cand_rtol: float,
     multiple_tol: float,
+    *,
+    triage: bool = True,
+    memo: dict | None = None,
 ) -> list[Root]:
-    """Turn refined Newton points into confirmed roots (clusters resolved by disk moments)."""
+    """Turn refined Newton points into roots.
+
+    With ``triage`` (the default) only the ill-separated points (:func:`_triage`) are analysed
+    on circles (argument-principle count, moments, Hankel pencil); the others are simple roots
+    whose confirmation is the region's count (:func:`_rightmost_roots` marks them). Without it,
+    every group of points within ``cand_rtol`` is analysed on its circle. ``memo`` keeps the
+    analyses already done (keyed by the group's points) across calls.
+    """
     if points.size == 0:
         return []
-    # One point per root first (several seeds often converge to one simple root).
-    uniq: list[complex] = []
-    for p in points[np.argsort(-points.real)]:
-        if all(abs(p - q) > 1e-9 * max(1.0, abs(p)) for q in uniq):
-            uniq.append(complex(p))
-    pts = np.array(uniq)
+    pts = _unique(points)
     scale = np.maximum(1.0, np.abs(pts))
-    groups = []
-    for g in _linkage(pts, cand_rtol * scale):
-        # a long chain of close roots (dense root chains of multi-delay systems) is not a
-        # cluster: analyse its members one by one
-        groups.extend([[i] for i in g] if len(g) > _MAX_CLUSTER else [g])
+    memo = {} if memo is None else memo
     roots: list[Root] = []
+    if triage:
+        pts = _unique(_polish_many(ev, pts))
+        scale = np.maximum(1.0, np.abs(pts))
+        info = _conditioning(ev, pts)
+        simple, groups = _triage(pts, info, cand_rtol, multiple_tol)
+        for i in simple:
+            p = complex(pts[i])
+            if p.real < xmin:
+                continue
+            others = np.delete(pts, i)
+            d_other = float(np.min(np.abs(others - p))) if others.size else np.inf
+            r = 0.4 * d_other if np.isfinite(d_other) else 0.5 * max(1.0, abs(p))
+            roots.append(_simple_root(ev, p, info["resid"][i], r))
+    else:
+        groups = []
+        for g in _linkage(pts, cand_rtol * scale):
+            # a long chain of close roots (dense root chains of multi-delay systems) is not a
+            # cluster: analyse its members one by one
+            groups.extend([[i] for i in g] if len(g) > _MAX_CLUSTER else [g])
     for g in groups:
         gp = pts[g]
         c = complex(np.mean(gp))
@@ -761,8 +1001,39 @@ def _analyse(
             r = 0.5 * max(1.0, abs(c), 4.0 * spread_n)
         if r <= 1.5 * spread_n:
             r = 0.5 * (spread_n + d_other)
-        roots.extend(_resolve(ev, c, r, gp, multiple_tol, depth=0))
+        key = tuple(sorted((round(z.real, 9), round(z.imag, 9)) for z in gp))
+        if key not in memo:
+            memo[key] = _resolve(ev, c, r, gp, multiple_tol, depth=0)
+        roots.extend(memo[key])
     return roots
+
+
+def _polish_many(ev: _Evaluator, pts: np.ndarray, steps: int = 3) -> np.ndarray:
+    """A few batched Newton steps on points that are already simple roots to a few digits."""
+    s = pts.astype(complex).copy()
+    for _ in range(steps):
+        with np.errstate(all="ignore"):
+            g = ev.logderiv_direct(s)
+            step = np.where(np.isfinite(g) & (g != 0), 1.0 / g, 0.0)
+        small = np.abs(step) <= 4.0 * _EPS * np.maximum(1.0, np.abs(s))
+        s = s - step
+        if np.all(small):
+            break
+    return s
+
+
+def _simple_root(ev: _Evaluator, s: complex, resid: float, r: float) -> Root:
+    if abs(s.imag) <= 1e-13 * max(1.0, abs(s)):
+        s = complex(s.real, 0.0)
+    sc = float(ev.scale(np.array([s]))[0])
+    return Root(
+        value=s,
+        multiplicity=1,
+        residual=float(resid),
+        backward_error=float(resid) / sc if sc > 0 else float(resid),
+        confirmed=False,
+        radius=float(r),
+    )
 
 
 def _dedupe(roots: list[Root]) -> list[Root]:
@@ -897,7 +1168,7 @@ def _polish(ev: _Evaluator, s: complex) -> complex:
     best = complex(s)
     for _ in range(8):
         with np.errstate(all="ignore"):
-            g = ev.logderiv(np.array([best]))[0]
+            g = ev.logderiv_direct(np.array([best]))[0]
         if not np.isfinite(g) or g == 0:
             break
         step = 1.0 / g
@@ -978,6 +1249,7 @@ def _rightmost_roots(
     multiple_tol: float = 1e-5,
     max_size: int = 1600,
     max_bound_tau: float = 4000.0,
+    memory_budget: object = None,
 ) -> Spectrum:
     """Characteristic roots with Re s >= min_re, certified complete.
 
@@ -992,19 +1264,23 @@ def _rightmost_roots(
         Return the rightmost roots until their multiplicities add up to ``count`` (a conjugate
         pair is never cut). The certificate still covers the whole region.
     cand_rtol : float
-        Newton points within cand_rtol * max(1, |s|) of each other are analysed together on one
-        circle (argument-principle count, moments, Hankel pencil).
+        Newton points within cand_rtol * max(1, |s|) of each other are candidates for one
+        cluster; they are analysed together on one circle (argument-principle count, moments,
+        Hankel pencil) when they are ill-separated (see ``multiple_tol``).
     multiple_tol : float
         A cluster of m roots is reported as one root of multiplicity m (value = cluster mean) when
         a relative change of at most multiple_tol in the nonzero entries and delays makes it an
         exact m-fold root (:attr:`Root.distance`); otherwise its roots are reported separately.
         The default 1e-5 accepts a designed multiple root whose parameters are rounded to 6-7
-        significant digits and separates any physically distinct pair.
+        significant digits and separates any physically distinct pair. Points that a first-order
+        estimate puts more than 10 multiple_tol apart are simple roots without a contour.
     max_size : int
-        Largest n (N + 1) for the discretisation.
+        Largest collocation size n + r N (:func:`ig_eigenvalues`) for the discretisation.
     max_bound_tau : float
         Refuse regions whose modulus bound Y satisfies Y * tau_max > max_bound_tau (far too many
         roots right of min_re; move min_re right).
+    memory_budget : int or str, optional
+        Memory budget for the eigenproblems (:mod:`tauctl.budget`; default: the budget in effect).
 
     Returns
     -------
@@ -1015,6 +1291,8 @@ def _rightmost_roots(
     ------
     ModelError
         min_re not finite, or the region too large.
+    BudgetError
+        The first discretisation the region needs does not fit the memory budget.
     """
     if not isinstance(dde, DDE):
         raise ModelError(f"dde: expected a tauctl.dde.DDE, got {type(dde).__name__}")
@@ -1024,77 +1302,60 @@ def _rightmost_roots(
     tau_max = bal.tau_max
     if count is not None and (int(count) != count or count < 1):
         raise ModelError(f"count: expected an integer >= 1, got {count!r}")
+    cache = _IGCache(bal, ev, max_size, memory_budget)
+    bound = cache.bound
     if min_re is None:
-        min_re = _default_line(bal, ev, 10 if count is None else int(count))
+        min_re = _default_line(bal, ev, 10 if count is None else int(count), cache)
     min_re = float(min_re)
     if not np.isfinite(min_re):
         raise ModelError(f"min_re: expected a finite number, got {min_re!r}")
 
-    ybound = root_bound(bal, min_re)
+    ybound = bound(min_re)
     if not np.isfinite(ybound) or ybound * tau_max > max_bound_tau:
         raise ModelError(
             f"min_re: {min_re:g} is too far left for this system (root modulus bound "
             f"{ybound:.3g}, tau_max {tau_max:g}); move it right"
         )
-    if tau_max == 0.0:
-        nlist = [0]
-    else:
-        # Sufficient by the modulus bound (Chebyshev resolves exp(s theta) on [-tau, 0] once
-        # N > ~|s| tau / 2 + a few); the bound is often loose, so start smaller and let the
-        # certificate decide (a failed certificate costs one contour, ~1e3-1e4 evaluations).
-        n_suff = int(np.ceil(0.65 * ybound * tau_max)) + 16
-        nn = min(n_suff, max(24, int(np.ceil(120 / n))))
-        nlist = []
-        while n * (nn + 1) <= max_size:
-            nlist.append(nn)
-            nn = int(np.ceil(nn * 1.6))
-        if not nlist:
-            nlist = [max(4, max_size // n - 1)]
-    best: Spectrum | None = None
-    for N in nlist:
-        lam = ig_eigenvalues(bal, N) if N else np.linalg.eigvals(bal.undelayed()).astype(complex)
-        lam = lam[np.isfinite(lam)]
-        # seeds slightly left of the line too (an IG eigenvalue may sit just across it)
-        margin = 0.05 * (1.0 + abs(min_re)) + 1e-3 * max(1.0, ybound)
-        keep = (lam.real >= min_re - margin) & (np.abs(lam) <= 1.5 * ybound + 1.0)
-        seeds = lam[keep]
-        pts, _ = _newton(ev, seeds)
-        ok_pts = np.isfinite(pts)
-        pts = pts[ok_pts]
-        # Drop points that are not roots (Newton that wandered): backward error test.
-        good = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
-        pts = pts[good]
-        roots = _analyse(ev, pts, min_re - margin, cand_rtol, multiple_tol)
-        roots = _symmetrise(_dedupe(roots))
+    nlist = _discretisations(n, ybound, tau_max, max_size, cache)
+    cache.check(nlist[0], min_re)
+    # seeds slightly left of the line too (an IG eigenvalue may sit just across it)
+    margin = 0.05 * (1.0 + abs(min_re)) + 1e-3 * max(1.0, ybound)
+    memo: dict = {}
+    windings: dict = {}
+    pts = np.zeros(0, dtype=complex)
+    nseeds = 0
+    full = False
+    spec: Spectrum | None = None
+
+    def certify(roots: list[Root], N: int) -> Spectrum:
         x_left = _left_edge(min_re, roots, ybound)
-        nev0 = ev.count
         note = ""
+        evals = 0
         for attempt in range(3):
-            yb = root_bound(bal, x_left)
+            yb = bound(x_left)
             if not np.isfinite(yb) or yb * tau_max > max_bound_tau:
                 cnt, note = -1, f"search line {x_left:.6g}: region too large to certify"
-                sel = [r for r in roots if r.re >= x_left]
-                found = int(sum(r.multiplicity for r in sel))
                 region = (x_left, float("inf"), float("-inf"), float("inf"))
                 break
             yb_edge = 1.02 * yb + 1e-6 * max(1.0, yb)
             region = (x_left, max(yb_edge, x_left + 1.0), -yb_edge, yb_edge)
-            sel = [r for r in roots if r.re >= x_left and abs(r.im) <= yb_edge]
-            found = int(sum(r.multiplicity for r in sel))
-            corners = [
-                complex(region[0], region[2]),
-                complex(region[1], region[2]),
-                complex(region[1], region[3]),
-                complex(region[0], region[3]),
-            ]
-            try:
-                cnt = _winding(ev, corners, _phase_step(bal, 2 * yb_edge))
+            if x_left not in windings:
+                nev0 = ev.count
+                try:
+                    got = _rectangle_count(ev, *region, _phase_step(bal, 2 * yb_edge))
+                except _OnContour:
+                    got = None
+                windings[x_left] = (got, ev.count - nev0)
+            cnt, used = windings[x_left]
+            evals += used
+            if cnt is not None:
                 note = "" if attempt == 0 else f"search line moved to {x_left:.9g}"
                 break
-            except _OnContour:
-                # an unresolved root (or numerical noise) sits on the boundary: move the line
-                cnt, note = -1, "a root lies on the search boundary"
-                x_left = _left_edge(x_left - 0.01 * (1.0 + abs(x_left)), roots, ybound)
+            # an unresolved root (or numerical noise) sits on the boundary: move the line
+            cnt, note = -1, "a root lies on the search boundary"
+            x_left = _left_edge(x_left - 0.01 * (1.0 + abs(x_left)), roots, ybound)
+        sel = [r for r in roots if r.re >= region[0] and abs(r.im) <= region[3]]
+        found = int(sum(r.multiplicity for r in sel))
         cert = Certificate(
             region=tuple(float(v) for v in region),
             min_re=min_re,
@@ -1102,25 +1363,159 @@ def _rightmost_roots(
             count=int(cnt),
             found=found,
             ok=(cnt == found),
-            evaluations=ev.count - nev0,
+            evaluations=evals,
             note=note,
         )
+        if cert.ok:
+            # The region holds exactly the roots found: each simple one is confirmed simple,
+            # alone within its radius.
+            sel = [
+                dataclasses.replace(r, confirmed=True) if r.multiplicity == 1 else r for r in sel
+            ]
         sel.sort(key=_sort_key)
         if count is not None:
             sel = _first(sel, int(count))
-        spec = Spectrum(tuple(sel), cert, N, {"seeds": int(seeds.size)})
-        best = spec
-        if cert.ok:
+        return Spectrum(tuple(sel), cert, N, {"seeds": nseeds, "analysed_all": full})
+
+    for i, N in enumerate(nlist):
+        lam = cache.eigenvalues(N)
+        keep = (lam.real >= min_re - margin) & (np.abs(lam) <= 1.5 * ybound + 1.0)
+        seeds = lam[keep]
+        if pts.size:
+            # a finer discretisation only adds seeds away from the roots already refined
+            mag = np.maximum(1.0, np.abs(seeds))
+            known = np.min(np.abs(seeds[:, None] - pts[None, :]), axis=1) <= 1e-6 * mag
+            seeds = seeds[~known]
+        nseeds += int(seeds.size)
+        new = cache.refine(seeds)
+        pts = _unique(np.concatenate([pts, new])) if new.size else pts
+        while True:
+            roots = _analyse(
+                ev, pts, min_re - margin, cand_rtol, multiple_tol, triage=not full, memo=memo
+            )
+            spec = certify(_symmetrise(_dedupe(roots)), N)
+            c = spec.certificate
+            if c.ok or full:
+                break
+            if c.count > c.found and i + 1 < len(nlist) and N < _sufficient(ybound, tau_max):
+                break  # roots missing: first more seeds from a finer discretisation
+            full = True  # then the contour analysis of every group of candidates
+        if spec.certificate.ok:
             break
-    assert best is not None
-    if not best.certificate.ok and not best.certificate.note:
+        if i + 1 < len(nlist) and not cache.fits(nlist[i + 1]):
+            break
+    assert spec is not None
+    if not spec.certificate.ok and not spec.certificate.note:
         object.__setattr__(
-            best.certificate,
+            spec.certificate,
             "note",
-            f"argument principle counts {best.certificate.count} roots, "
-            f"{best.certificate.found} found (largest N tried: {best.N})",
+            f"argument principle counts {spec.certificate.count} roots, "
+            f"{spec.certificate.found} found (largest N tried: {spec.N})",
         )
-    return best
+    return spec
+
+
+def _sufficient(ybound: float, tau_max: float) -> int:
+    """A Chebyshev index sufficient by the modulus bound: the collocation resolves exp(s theta)
+    on [-tau, 0] once N > ~|s| tau / 2 + a few."""
+    return int(np.ceil(0.65 * ybound * tau_max)) + 16
+
+
+def _discretisations(
+    n: int, ybound: float, tau_max: float, max_size: int, cache: _IGCache
+) -> list[int]:
+    """The Chebyshev indices to try, smallest first (0 for an ODE).
+
+    The first is the sufficient one when that is small, else the smallest that resolves the
+    region's modulus bound with a few points to spare (at least 120 / n, so that small systems
+    start as accurately as they are cheap); a discretisation already computed for the default
+    line is reused when it is at least as fine. Each next one is 1.6 times finer, up to a
+    collocation of max_size rows (n + r N, :func:`ig_eigenvalues`).
+    """
+    if tau_max == 0.0:
+        return [0]
+    need = int(np.ceil(0.65 * ybound * tau_max))
+    n_suff = need + 16
+    nn = min(n_suff, max(int(np.ceil(120 / n)), min(24, need + 4), 4))
+    done = [k for k in cache.computed() if k >= nn]
+    if done:
+        nn = min(done)
+    r = max(cache.rank, 1)
+    top = max(2 * n_suff, 400)  # the old n (N + 1) <= 1600 cap of a 4-state system
+    nlist = []
+    while n + r * nn <= max_size and nn <= top:
+        nlist.append(nn)
+        nn = int(np.ceil(nn * 1.6))
+    return nlist or [max(4, (max_size - n) // r)]
+
+
+class _IGCache:
+    """Eigenvalues of the collocated generator by index N, and the Newton points refined from
+    them, shared by the default line and the certified pass (each N is solved once)."""
+
+    def __init__(self, bal: DDE, ev: _Evaluator, max_size: int, memory_budget: object) -> None:
+        self.bal = bal
+        self.ev = ev
+        self.max_size = max_size
+        self.memory_budget = memory_budget
+        self._eig: dict[int, np.ndarray] = {}
+        self.bound = _Bounder(bal)
+        self.rank = _delay_row_space(bal).shape[1]
+
+    def computed(self) -> list[int]:
+        return sorted(self._eig)
+
+    def _need(self, N: int) -> int:
+        from .budget import dense_eig_bytes
+
+        return dense_eig_bytes(self.size(N), vectors=False) if N else 0
+
+    def size(self, N: int) -> int:
+        return self.bal.n + self.rank * N if N else self.bal.n
+
+    def fits(self, N: int) -> bool:
+        from .budget import resolve
+
+        return self._need(N) <= resolve(self.memory_budget)
+
+    def check(self, N: int, min_re: float) -> None:
+        """Refuse up front a first discretisation that would not fit the memory budget."""
+        from .budget import check
+
+        if N:
+            size = self.size(N)
+            check(
+                "min_re",
+                self._need(N),
+                got=f"{min_re:g} (n = {self.bal.n} states, tau_max = {self.bal.tau_max:g} s: "
+                f"a collocation of size {size})",
+                what="a search region whose discretisation",
+                budget=self.memory_budget,
+            )
+
+    def eigenvalues(self, N: int) -> np.ndarray:
+        if N not in self._eig:
+            if N:
+                lam = ig_eigenvalues(self.bal, N)
+            else:
+                lam = np.linalg.eigvals(self.bal.undelayed()).astype(complex)
+            self._eig[N] = lam[np.isfinite(lam)]
+        return self._eig[N]
+
+    def refine(self, seeds: np.ndarray) -> np.ndarray:
+        """Newton from the seeds; only the points that are roots (backward error < 1e-6)."""
+        if seeds.size == 0:
+            return np.zeros(0, dtype=complex)
+        pts, _, last = _newton(self.ev, seeds, return_steps=True)
+        # Drop points that are not roots (Newton that wandered): a point whose last step was at
+        # rounding level is one; the others (near a multiple root Newton stalls at eps^(1/m),
+        # where f'/f was not finite) are judged by their backward error.
+        fin = np.isfinite(pts)
+        keep = fin & (last <= 1e-10 * np.maximum(1.0, np.abs(pts)))
+        odd = np.flatnonzero(fin & ~keep)
+        if odd.size:
+            keep[odd] = self.ev.backward_errors(pts[odd]) < 1e-6
+        return pts[keep]
 
 
 @functools.wraps(_rightmost_roots)
@@ -1170,30 +1565,27 @@ def _left_edge(min_re: float, roots: list[Root], ybound: float) -> float:
     return x
 
 
-def _default_line(bal: DDE, ev: _Evaluator, count: int) -> float:
+def _default_line(bal: DDE, ev: _Evaluator, count: int, cache: _IGCache) -> float:
     """A line just below the count-th rightmost root (from a moderate discretisation)."""
     tau = bal.tau_max
     if tau == 0.0:
         lam = np.linalg.eigvals(bal.undelayed())
     else:
-        nn = max(24, min(200, (1600 // bal.n) - 1))
-        nn = min(nn, max(24, 8 * count // max(1, bal.n) + 24))
-        lam = ig_eigenvalues(bal, nn)
-        lam = lam[np.isfinite(lam)]
-        # keep reasonably resolved eigenvalues (|s| tau well inside the resolved band)
-        lam = lam[np.abs(lam) * tau < 0.5 * nn]
-        pts, _ = _newton(ev, lam)
-        pts = pts[np.isfinite(pts)]
-        ok = np.array([ev.backward_error(p) < 1e-6 for p in pts], dtype=bool)
-        lam = pts[ok] if np.any(ok) else lam
-        # Newton sends several seeds to one root: keep one point per root.
-        if lam.size:
-            keep = [0]
-            for i in range(1, lam.size):
-                tol = 1e-6 * max(1.0, abs(lam[i]))
-                if np.all(np.abs(lam[keep] - lam[i]) > tol):
-                    keep.append(i)
-            lam = lam[keep]
+        n = bal.n
+        # As fine as small systems afford, as coarse as large ones need: grown (x1.6) only
+        # while fewer than `count` resolved roots are found.
+        top = max(24, min(200, (1600 // n) - 1))
+        top = min(top, max(24, 8 * count // max(1, n) + 24))
+        nn = min(top, max(6, int(np.ceil(200 / n)), 8 * count // n + 4))
+        while True:
+            lam = cache.eigenvalues(nn)
+            # keep reasonably resolved eigenvalues (|s| tau well inside the resolved band)
+            lam = lam[np.abs(lam) * tau < 0.5 * nn]
+            pts = _unique(cache.refine(lam)) if lam.size else lam
+            if pts.size >= count or nn >= top or not cache.fits(int(np.ceil(nn * 1.6))):
+                break
+            nn = min(top, int(np.ceil(nn * 1.6)))
+        lam = pts if pts.size else lam
     if lam.size == 0:
         return -1.0
     # Real parts closer than 1e-3 relative are one level (a numerically split multiple root, a
@@ -1216,8 +1608,8 @@ def _default_line(bal: DDE, ev: _Evaluator, count: int) -> float:
         line = float(0.5 * (re[k] + tops[k + 1]))
     # Keep the certified region affordable: the modulus bound grows like exp(-line tau), so
     # move the line right (into a gap between roots) until bound * tau_max <= 400.
-    if tau > 0 and root_bound(bal, line) * tau > 400.0:
+    if tau > 0 and cache.bound(line) * tau > 400.0:
         gaps = [0.5 * (a + b) for a, b in zip(re[:-1], tops[1:], strict=True)]
-        ok = [g for g in gaps if g >= line and root_bound(bal, g) * tau <= 400.0]
+        ok = [g for g in gaps if g >= line and cache.bound(g) * tau <= 400.0]
         line = min(ok) if ok else float(re[0] - max(1.0, abs(re[0])) * 0.1)
     return line

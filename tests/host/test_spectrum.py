@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 from scipy.special import lambertw
-from tauctl.dde import DDE
+from tauctl.dde import DDE, Feedback
 from tauctl.errors import ModelError
 from tauctl.spectrum import (
     count_roots_in_disk,
@@ -203,3 +203,153 @@ def test_random_two_delay_systems_are_certified(seed):
     if all(abs(r.re - x0) > 1e-3 for r in sp.roots):
         y = sp.certificate.region[3]
         assert count_roots_in_rectangle(d, x0, y, -y, y) == sum(r.multiplicity for r in inside)
+
+
+# --------------------------------------------------------------------------- larger systems
+@pytest.mark.parametrize("a, b, tau", [(-0.5, -1.2, 0.8), (0.3, -2.0, 1.5), (-1.0, 0.7, 2.0)])
+def test_scalar_dde_roots_are_lambert_w_branches(a, b, tau):
+    # x' = a x + b x(t - tau): s = a + W_k(b tau e^{-a tau}) / tau (every branch k); reference
+    # scipy.special.lambertw, 1e-12 relative
+    sp = rightmost_roots(DDE([[a]], [(tau, [[b]])]), min_re=a - 2.0)
+    assert sp.certificate.ok
+    ref = np.array([a + lambertw(b * tau * np.exp(-a * tau), k) / tau for k in range(-200, 200)])
+    ref = ref[ref.real >= sp.certificate.region[0]]
+    got = np.array([r.value for r in sp.roots])
+    assert got.size == ref.size == sp.certificate.count
+    for z in got:
+        assert np.min(np.abs(ref - z)) <= 1e-12 * abs(z)
+
+
+def _cheb_matrix(n):
+    """Trefethen, Spectral Methods in MATLAB (2000), cheb.m: points cos(j pi / n) and D."""
+    x = np.cos(np.pi * np.arange(n + 1) / n)
+    c = np.r_[2.0, np.ones(n - 1), 2.0] * (-1.0) ** np.arange(n + 1)
+    dx = x[:, None] - x[None, :]
+    d = np.outer(c, 1.0 / c) / (dx + np.eye(n + 1))
+    return x, d - np.diag(d.sum(axis=1))
+
+
+def _chain(nm, m, k=100.0, c=0.1, kp=50.0, kd=5.0, tau0=0.01):
+    """Spring-mass chain (docs/spectrum.md): nm unit masses, fixed-free, springs k, dampers c;
+    m collocated delayed PD loops u_j = -kp q_a(t - tau_j) - kd q_a'(t - tau_j) on masses
+    a = j nm // m, tau_j = tau0 (1 + j / 2)."""
+    kk = np.diag(np.r_[2 * k * np.ones(nm - 1), k]) - k * (np.eye(nm, k=1) + np.eye(nm, k=-1))
+    cc = np.diag(np.r_[2 * c * np.ones(nm - 1), c]) - c * (np.eye(nm, k=1) + np.eye(nm, k=-1))
+    b = np.zeros((nm, m))
+    fb = []
+    for j in range(m):
+        a = j * nm // m
+        b[a, j] = 1.0
+        gq, gv = np.zeros((m, nm)), np.zeros((m, nm))
+        gq[j, a], gv[j, a] = -kp, -kd
+        fb.append(Feedback(tau0 * (1 + 0.5 * j), gq, gv))
+    return DDE.from_mechanical(np.eye(nm), cc, kk, b, fb)
+
+
+def test_compressed_collocation_has_the_full_collocations_eigenvalues():
+    # The full Breda-Maset-Vermiglio collocation (n (N + 1) rows, built here from Trefethen's
+    # cheb) against ig_eigenvalues' n + r N rows: the same eigenvalues except (n - r) N copies
+    # of the differentiation block's own (independent construction; 1e-9 relative)
+    d = _chain(4, 2)  # n = 8, two rank-1 delays: r = 2
+    n, N, tau = d.n, 12, d.tau_max
+    x, dm = _cheb_matrix(N)
+    big = np.kron(dm, np.eye(n)) * (2.0 / tau)
+    big[:n, :] = 0.0
+    big[:n, :n] = d.A0
+    for t, a in d.delays:
+        xi = 1.0 - 2.0 * t / tau  # barycentric interpolation weights at theta = -t
+        hit = np.isclose(xi, x, rtol=0, atol=1e-15)
+        if hit.any():
+            w = hit.astype(float)
+        else:
+            w = (-1.0) ** np.arange(N + 1) * np.r_[0.5, np.ones(N - 1), 0.5] / (xi - x)
+        big[:n, :] += np.kron(w[None, :] / w.sum(), a)
+    full = np.linalg.eigvals(big)
+    comp = ig_eigenvalues(d, N)
+    assert comp.size == n + 2 * N
+    decoupled = np.linalg.eigvals(dm[1:, 1:] * (2.0 / tau))
+    expect = np.concatenate([comp] + [decoupled] * (n - 2))
+    for z in full:
+        assert np.min(np.abs(expect - z)) <= 1e-9 * max(1.0, abs(z))
+
+
+@pytest.mark.parametrize("nm, m", [(10, 1), (20, 8)])
+def test_spring_mass_chains_against_tdcpy(nm, m):
+    # tdcpy 0.0.1 (Wu-Michiels 2012 spectral discretisation + Newton) as the independent peer:
+    # its documented accuracy on simple roots is 1e-12..8e-10, hence 1e-8 relative here
+    tdcpy = pytest.importorskip("tdcpy")
+    d = _chain(nm, m)
+    sp = rightmost_roots(d, count=10)
+    assert sp.certificate.ok and all(r.confirmed and r.multiplicity == 1 for r in sp.roots)
+    assert max(r.backward_error for r in sp.roots) < 1e-14
+    mats = [np.asarray(d.A0)] + [np.asarray(a) for _, a in d.delays]
+    peer, _ = tdcpy.roots(
+        tdcpy.RDDE(A=mats, hA=[0.0] + [t for t, _ in d.delays]), r=sp.certificate.region[0]
+    )
+    peer = np.asarray(peer)
+    peer = peer[np.abs(peer.imag) <= sp.certificate.region[3]]
+    assert peer.size == sp.certificate.count
+    for r in sp.roots:
+        assert np.min(np.abs(peer - r.value)) <= 1e-8 * abs(r.value)
+    # an independent rectangle count with another left edge agrees with the roots found
+    x0 = (
+        0.5 * (sp.roots[3].re + sp.roots[4].re)
+        if abs(sp.roots[3].re - sp.roots[4].re) > 1e-6
+        else None
+    )
+    if x0 is not None:
+        y = sp.certificate.region[3]
+        inside = sum(1 for r in sp.roots if r.re > x0)
+        assert count_roots_in_rectangle(d, x0, y, -y, y) == inside
+
+
+def test_close_distinct_roots_of_a_delay_system_stay_separate_and_accurate():
+    # two decoupled x' = b x(t - 1) with b = -1 and -1.0001: the Lambert roots W_k(b) move by
+    # ~1e-4 relative, a change no 1e-5 perturbation undoes; reference scipy.special.lambertw
+    d = DDE(np.zeros((2, 2)), [(1.0, np.diag([-1.0, -1.0001]))])
+    sp = rightmost_roots(d, min_re=-2.5)
+    assert sp.certificate.ok and all(r.multiplicity == 1 for r in sp.roots)
+    ref = np.array([lambertw(b, k) for b in (-1.0, -1.0001) for k in (-2, -1, 0, 1)])
+    got = np.array([r.value for r in sp.roots])
+    assert got.size == ref.size
+    for z in ref:
+        assert np.min(np.abs(got - z)) <= 1e-12 * abs(z)
+
+
+def test_published_test_systems_against_tdcpy():
+    # Verheyden, Luzyanina, Roose (2008), 4 states, one delay: 67 roots right of Re s = -2.5
+    # (the peer counts the same 67); Wu, Michiels (2012), their three-delay example. Peer: tdcpy
+    # 0.0.1 (1e-12..8e-10 on simple roots), 1e-8 relative
+    tdcpy = pytest.importorskip("tdcpy")
+    a0 = [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -10, -4], [0, 0, 4, -10]]
+    a1 = [[3, 3, 3, 3], [0, -1.5, 0, 0], [0, 0, 3, -5], [0, 5, 5, 5]]
+    wa = [
+        [[-9.6713, -9.7546, -9.4913], [1.8381, 1.7961, 9.5716], [1.3647, -2.7957, -7.3561]],
+        [[1.0115, -9.3006, 5.3222], [7.2688, -1.1960, 9.9968], [3.6508, -1.2035, -4.8507]],
+        [[7.7163, 4.5911, -5.5072], [-9.0056, -0.0260, -7.5404], [-3.3669, 0.9332, -0.2958]],
+        [[7.4808, -7.2571, 9.4377], [2.8285, -7.1768, -1.4221], [-1.0353, 9.6519, 5.1208]],
+    ]
+    cases = [
+        (DDE(np.array(a0, float), [(1.0, np.array(a1, float))]), {"min_re": -2.5}, 67),
+        (
+            DDE(
+                np.array(wa[0]),
+                [(t, np.array(a)) for t, a in zip((0.1, 0.15, 0.25), wa[1:], strict=True)],
+            ),
+            {"count": 10},
+            None,
+        ),
+    ]
+    for d, kw, expect in cases:
+        sp = rightmost_roots(d, **kw)
+        assert sp.certificate.ok
+        if expect is not None:
+            assert sp.certificate.count == expect
+        mats = [np.asarray(d.A0)] + [np.asarray(a) for _, a in d.delays]
+        hs = [0.0] + [t for t, _ in d.delays]
+        peer, _ = tdcpy.roots(tdcpy.RDDE(A=mats, hA=hs), r=sp.certificate.region[0])
+        peer = np.asarray(peer)
+        peer = peer[np.abs(peer.imag) <= sp.certificate.region[3]]
+        assert peer.size == sp.certificate.count
+        for r in sp.roots:
+            assert np.min(np.abs(peer - r.value)) <= 1e-8 * abs(r.value)

@@ -3,7 +3,8 @@
 .PHONY: spectrum-test spectrum-check bench-spectrum
 
 SPECTRUM_TESTS := tests/host/test_dde.py tests/host/test_spectrum.py tests/host/test_sampled.py \
-                  tests/host/test_scenario.py tests/host/test_models.py tests/host/test_budget.py
+                  tests/host/test_scenario.py tests/host/test_models.py tests/host/test_budget.py \
+                  tests/host/test_zroots.py
 
 ## spectrum-test: pytest of the spectrum engine, sampled model, scenario loader and models
 spectrum-test: host-native

@@ -49,14 +49,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
+from . import budget
 from .errors import ModelError, ScenarioError
 from .models import LinearPlant, fblin_coordinates, linear_plant
 from .numerics import single_thread_blas, union_groups
 from .quantize import FirmwareConfig
 from .scenario import Scenario
 from .spectrum import Root
+from .zroots import reduce as reduce_map
+from .zroots import roots_outside
 
 __all__ = [
     "SampledLoop",
@@ -89,7 +91,10 @@ class SampledLoop:
 
     Attributes
     ----------
-    Phi : ndarray (m, m)
+    P : scipy.sparse.csr_array (m, m)
+        The one-period map, sparse: the delay lines are shift registers (a single 1 per row),
+        so it has O(m) entries whatever the lines' lengths. :attr:`Phi` is the same as a dense
+        array (refused above the memory budget).
     Ts : float
         Loop period [s].
     labels : tuple of str
@@ -120,7 +125,7 @@ class SampledLoop:
         name -> (offset, length) of each block of X.
     """
 
-    Phi: np.ndarray
+    P: object
     Ts: float
     labels: tuple[str, ...]
     n_plant: int
@@ -133,6 +138,33 @@ class SampledLoop:
     x0: np.ndarray | None = None
     setpoint: np.ndarray | None = None
     blocks: dict = field(default_factory=dict)
+
+    @property
+    def size(self) -> int:
+        """Dimension m of the loop state X."""
+        return int(self.P.shape[0])
+
+    @property
+    def Phi(self) -> np.ndarray:
+        """The one-period map as a dense (m, m) array."""
+        m = self.size
+        param, got = _size_param(self)
+        budget.check(param, budget.array_bytes(m, m), got=got, what=f"a dense {m} x {m} map")
+        return self.P.toarray()
+
+
+def _size_param(loop: SampledLoop) -> tuple[str, str]:
+    """The input that sets the size of the loop state (the longest delay line, else the rate),
+    and its value as the user gave it, for memory-budget errors."""
+    rate = 1.0 / loop.Ts
+    if loop.delays:
+        key = max(loop.delays, key=lambda k: loop.delays[k])
+        nd = int(loop.delays[key])
+        return (
+            f"controller.{key}",
+            f"{nd * loop.Ts:g} s ({nd} samples at {rate:g} Hz, a loop state of {loop.size})",
+        )
+    return "loop.rate", f"{rate:g} Hz (a loop state of {loop.size})"
 
 
 @dataclass(frozen=True)
@@ -148,10 +180,18 @@ class SampledSpectrum:
         The same roots as eigenvalues of Phi.
     deadbeat : int
         Eigenvalues 0 (feed-forward shift registers, redundant registers; s = -inf), counted
-        exactly from the block structure or as |z| <= 1e-10 (Re s < -23/Ts).
+        exactly from the block structure or as |z| <= 1e-10 (Re s < -23/Ts). Dense method only
+        (0 for the structured one).
     size : int
-        Dimension of Phi (the eigenproblem is finite and complete).
+        Dimension of Phi (for the dense method, the finite eigenproblem solved completely).
     Ts : float
+    method : str
+        ``"dense"`` (every eigenvalue of Phi) or ``"structured"`` (the roots right of a line,
+        :mod:`tauctl.zroots`).
+    certificate : dict
+        Structured method: ``min_re`` (the line, |z| = e^{min_re Ts}), ``count`` (eigenvalues of
+        Phi outside that circle by the argument principle), ``found``, ``ok``, ``evaluations``,
+        ``reduced`` (the size of T(z)), ``copies``, ``note``.
     """
 
     roots: tuple[Root, ...]
@@ -159,6 +199,8 @@ class SampledSpectrum:
     deadbeat: int
     size: int
     Ts: float
+    method: str = "dense"
+    certificate: dict = field(default_factory=dict)
 
     @property
     def abscissa(self) -> float:
@@ -166,27 +208,42 @@ class SampledSpectrum:
 
     @property
     def stable(self) -> bool:
-        """All |z| < 1."""
-        return all(abs(z) < 1.0 for z in self.z)
+        """All |z| < 1 (structured: no root right of a line at or left of Re s = 0, and the
+        count closed)."""
+        if self.method == "dense":
+            return all(abs(z) < 1.0 for z in self.z)
+        c = self.certificate
+        return bool(c.get("ok")) and c.get("min_re", 1.0) <= 0.0 and self.abscissa < 0.0
 
     def as_dict(self) -> dict:
-        return {
-            "roots": [
-                dict(r.as_dict(), z_abs=abs(z), z_arg=float(np.angle(z)))
-                for r, z in zip(self.roots, self.z, strict=True)
-            ],
-            "certificate": {
+        if self.method == "dense":
+            cert = {
                 "method": "eigenvalues of the one-period map",
                 "size": self.size,
                 "deadbeat": self.deadbeat,
                 "complete": True,
                 "Ts": self.Ts,
-            },
+            }
+        else:
+            cert = {
+                "method": "argument principle on |z| = exp(min_re Ts) (structured)",
+                "size": self.size,
+                "Ts": self.Ts,
+                **self.certificate,
+            }
+        return {
+            "roots": [
+                dict(r.as_dict(), z_abs=abs(z), z_arg=float(np.angle(z)))
+                for r, z in zip(self.roots, self.z, strict=True)
+            ],
+            "certificate": cert,
         }
 
 
 # ----------------------------------------------------------------------------- ZOH pieces
 def _zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    import scipy.linalg
+
     n, m = a.shape[0], b.shape[1]
     big = np.zeros((n + m, n + m))
     big[:n, :n] = a
@@ -200,11 +257,16 @@ class _State:
 
     def __init__(self) -> None:
         self.blocks: dict[str, tuple[int, int]] = {}
+        self.shift: dict[str, int] = {}
         self.labels: list[str] = []
         self.size = 0
 
-    def block(self, name: str, n: int, labels: list[str] | None = None) -> None:
+    def block(self, name: str, n: int, labels: list[str] | None = None, shift: int = 0) -> None:
+        """Register a block of n entries; ``shift`` > 0 marks a shift register that moves its
+        entries down by that stride each period and is read only in its last 2 strides."""
         self.blocks[name] = (self.size, n)
+        if shift:
+            self.shift[name] = shift
         self.labels.extend(labels or [f"{name}[{i}]" for i in range(n)])
         self.size += n
 
@@ -278,10 +340,10 @@ def sampled_loop(
     # w_k = C x(t_k - phi Ts) having been taken inside the previous period.
     nw = ms if phs == 0 else ms + 1
     if nw:
-        st.block("w", 2 * nq * nw, None)
+        st.block("w", 2 * nq * nw, None, shift=2 * nq)
     nu = la + (1 if tha > 0 else 0)  # u_{k-1} .. u_{k-l-1} (the last only when theta > 0)
     if nu:
-        st.block("u", nu, [f"u[k-{i + 1}]" for i in range(nu)])
+        st.block("u", nu, [f"u[k-{i + 1}]" for i in range(nu)], shift=1)
     diff = sc.sensor.velocity == "difference"
     if diff:
         st.block("qprev", nq, [f"q{i}[k-1]" for i in range(nq)])
@@ -338,18 +400,7 @@ def sampled_loop(
             st.put(out, "u", hist[:nu])
         return out, float(u)
 
-    m = st.size
-    phi_mat = np.zeros((m, m))
-    gam_mat = np.zeros((m, 5))
-    cu = np.zeros(m)
-    du = np.zeros(5)
-    eye = np.eye(m)
-    zr, zx = np.zeros(5), np.zeros(m)
-    for j in range(m):
-        phi_mat[:, j], cu[j] = step(eye[:, j], zr, 0.0)
-    for i in range(5):
-        gam_mat[:, i], du[i] = step(zx, np.eye(5)[i], 0.0)
-    c_vec, _ = step(zx, zr, 1.0)
+    phi_mat, cu, gam_mat, du, c_vec = _one_period_map(step, st)
     x0 = _initial_state(sc, plant, st)
     used_gains = {k: v for k, v in g.items() if k not in ("channel", "saturation", "anti_windup")}
     used_gains["velocity_beta"] = vbeta
@@ -368,6 +419,77 @@ def sampled_loop(
         setpoint=smap,
         blocks=dict(st.blocks),
     )
+
+
+def _one_period_map(step, st: _State):
+    """(P sparse, Cu, Gamma, Du, c) of the linear ``step`` by applying it to unit vectors.
+
+    A shift register's interior entries only move down (X[j] -> X[j + stride]), so only its
+    first stride and last two strides are applied; the rest of P is filled in structurally and
+    the whole is checked against ``step`` on two random states (else every column is applied).
+    Cost O((core + lines) m) instead of O(m^2).
+    """
+    import scipy.sparse
+
+    m = st.size
+    probe = np.ones(m, dtype=bool)
+    shifts = []
+    for name, (o, n) in st.blocks.items():
+        t = st.shift.get(name, 0)
+        if t and n > 4 * t:
+            lo, hi = o + t, o + n - 2 * t
+            probe[lo:hi] = False
+            shifts.append((lo, hi, t))
+
+    def build(cols: np.ndarray):
+        rows_l, cols_l, vals_l = [], [], []
+        cu = np.zeros(m)
+        e = np.zeros(m)
+        zr = np.zeros(5)
+        for j in cols:
+            e[j] = 1.0
+            out, cu[j] = step(e, zr, 0.0)
+            e[j] = 0.0
+            nz = np.flatnonzero(out)
+            rows_l.append(nz)
+            cols_l.append(np.full(nz.size, j))
+            vals_l.append(out[nz])
+        return rows_l, cols_l, vals_l, cu
+
+    rows_l, cols_l, vals_l, cu = build(np.flatnonzero(probe))
+    for lo, hi, t in shifts:
+        j = np.arange(lo, hi)
+        rows_l.append(j + t)
+        cols_l.append(j)
+        vals_l.append(np.ones(j.size))
+    gam = np.zeros((m, 5))
+    du = np.zeros(5)
+    zx = np.zeros(m)
+    for i in range(5):
+        gam[:, i], du[i] = step(zx, np.eye(5)[i], 0.0)
+    c_vec, _ = step(zx, np.zeros(5), 1.0)
+
+    def assemble():
+        r = np.concatenate(rows_l) if rows_l else np.zeros(0, int)
+        c = np.concatenate(cols_l) if cols_l else np.zeros(0, int)
+        v = np.concatenate(vals_l) if vals_l else np.zeros(0)
+        return scipy.sparse.csr_array((v, (r, c)), shape=(m, m))
+
+    pm = assemble()
+    if shifts:
+        rng = np.random.default_rng(12345)
+        for _ in range(2):
+            x, rho = rng.standard_normal(m), rng.standard_normal(5)
+            ref, uref = step(x, rho, 1.0)
+            got = pm @ x + gam @ rho + c_vec
+            tol = 1e-12 * (1.0 + np.max(np.abs(ref)) + abs(pm).sum(axis=1).max())
+            if np.max(np.abs(got - ref)) > tol or abs(cu @ x + du @ rho - uref) > tol * (
+                1.0 + abs(uref)
+            ):
+                rows_l, cols_l, vals_l, cu = build(np.arange(m))  # not a pure shift: apply all
+                pm = assemble()
+                break
+    return pm, cu, gam, du, c_vec
 
 
 _TRACKS_BOTH = ("two_mass", "two_link_arm")  # both coordinates follow r (simulate._loop_config)
@@ -437,7 +559,7 @@ def _split(x: float) -> tuple[int, float]:
 
 def _line(st: _State, name: str, length: int) -> None:
     if length > 0:
-        st.block(name, length, [f"{name}[k-{i + 1}]" for i in range(length)])
+        st.block(name, length, [f"{name}[k-{i + 1}]" for i in range(length)], shift=1)
 
 
 def _delayed(st: _State, xv, out, name: str, length: int, value: float) -> float:
@@ -598,6 +720,8 @@ def _scc_blocks(a: np.ndarray) -> list[list[int]]:
 def _eig_block(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eigenvalues of a (balanced) block, first-order error bounds kappa_i eps ||A||, and the
     backward error ||(A - z I) v|| / (||A|| ||v||) of each computed eigenpair."""
+    import scipy.linalg
+
     if a.shape[0] == 1:
         z = a.reshape(1).astype(complex)
         return z, np.array([_EPS * abs(a[0, 0])]), np.zeros(1)
@@ -633,6 +757,8 @@ def sampled_spectrum(
     *,
     min_re: float | None = None,
     count: int | None = None,
+    method: str = "auto",
+    memory_budget: object = None,
 ) -> SampledSpectrum:
     """Roots of the firmware's sampled loop as s = ln(z)/Ts, rightmost first.
 
@@ -645,17 +771,119 @@ def sampled_spectrum(
         Keep roots with Re s >= min_re [1/s].
     count : int, optional
         Keep the rightmost roots until their multiplicities add up to count (pairs not cut).
+    method, memory_budget
+        See :func:`loop_spectrum` (the dense eigenproblem up to a loop state of DENSE_MAX, the
+        structured, certified one beyond: delay lines of up to 65 535 samples).
     """
-    return loop_spectrum(firmware_loop(sc, cfg), min_re=min_re, count=count)
+    return loop_spectrum(
+        firmware_loop(sc, cfg),
+        min_re=min_re,
+        count=count,
+        method=method,
+        memory_budget=memory_budget,
+    )
+
+
+#: Loops up to this size are solved as one dense eigenproblem by default (method "auto");
+#: beyond it the structured method, with the dense one as the fallback up to DENSE_FALLBACK
+#: should its count not close.
+DENSE_MAX = 250
+DENSE_FALLBACK = 2500
 
 
 def loop_spectrum(
-    loop: SampledLoop, *, min_re: float | None = None, count: int | None = None
+    loop: SampledLoop,
+    *,
+    min_re: float | None = None,
+    count: int | None = None,
+    method: str = "auto",
+    memory_budget: object = None,
 ) -> SampledSpectrum:
     """Roots of a sampled loop (:func:`sampled_loop`, :func:`firmware_loop`), as
-    :func:`sampled_spectrum`."""
+    :func:`sampled_spectrum`.
+
+    Parameters
+    ----------
+    method : {"auto", "dense", "structured"}
+        ``dense``: every eigenvalue of Phi (an m x m eigenproblem, m = loop size); without
+        min_re and count, all of them. ``structured``: the roots right of a line through the
+        delay lines' structure (:mod:`tauctl.zroots`), certified by the argument principle;
+        without min_re and count, the 10 rightmost. ``auto``: dense up to m = DENSE_MAX,
+        structured beyond (dense again, when it fits, if the structured count does not close).
+    memory_budget : int or str, optional
+        :mod:`tauctl.budget`; a problem that would not fit is refused before it starts.
+    """
+    if method not in ("auto", "dense", "structured"):
+        raise ModelError(f"method: expected auto, dense or structured, got {method!r}")
+    if count is not None and (int(count) != count or count < 1):
+        raise ModelError(f"count: expected an integer >= 1, got {count!r}")
+    if min_re is not None and not np.isfinite(min_re):
+        raise ModelError(f"min_re: expected a finite number, got {min_re!r}")
+    m = loop.size
+    auto = method == "auto"
+    if auto:
+        method = "dense" if m <= DENSE_MAX else "structured"
+    param, got = _size_param(loop)
+    if method == "dense":
+        budget.check(
+            param,
+            budget.dense_eig_bytes(m),
+            got=got,
+            what=f"a dense {m} x {m} eigenproblem",
+            budget=memory_budget,
+        )
+    else:
+        nd = max(loop.delays.values(), default=0)
+        # circle samples (phase continuation, ~64 per delay sample), the branch seeds and the
+        # batches of small matrices, plus the sparse map itself
+        need = 48 * (64 * (nd + 64) + 200_000) + 64 * 1024**2 + 64 * loop.P.nnz
+        budget.check(param, need, got=got, what="a structured spectrum", budget=memory_budget)
     with single_thread_blas():
-        return _sampled_spectrum(loop, min_re, count)
+        if method == "dense":
+            return _sampled_spectrum(loop, min_re, count)
+        spec = _structured_spectrum(loop, min_re, count)
+        fits = budget.dense_eig_bytes(m) <= budget.resolve(memory_budget)
+        if auto and not spec.certificate["ok"] and m <= DENSE_FALLBACK and fits:
+            return _sampled_spectrum(loop, min_re, count)
+        return spec
+
+
+def _structured_spectrum(loop: SampledLoop, min_re: float | None, count: int | None):
+    zr = roots_outside(loop.P, loop.Ts, min_re=min_re, count=count)
+    roots = [
+        Root(r.s, r.multiplicity, r.residual, r.residual, r.confirmed, r.radius) for r in zr.roots
+    ]
+    if count is not None and min_re is None:
+        roots = _first_count(roots, int(count))
+    z = tuple(complex(np.exp(r.value * loop.Ts)) for r in roots)
+    cert = {
+        "min_re": zr.min_re,
+        "count": zr.count,
+        "found": zr.found,
+        "ok": zr.ok,
+        "evaluations": zr.evaluations,
+        "blocks": zr.blocks,
+        "reduced": zr.reduced,
+        "copies": zr.copies,
+        "note": zr.note,
+    }
+    return SampledSpectrum(tuple(roots), z, 0, loop.size, loop.Ts, "structured", cert)
+
+
+def _first_count(roots: list[Root], count: int) -> list[Root]:
+    """The rightmost roots until their multiplicities add up to count (pairs not cut)."""
+    kept: list[Root] = []
+    total = 0
+    for r in roots:
+        if total >= count and not (
+            kept
+            and kept[-1].im != 0
+            and abs(r.value - kept[-1].value.conjugate()) <= 1e-9 * abs(r.value)
+        ):
+            break
+        kept.append(r)
+        total += r.multiplicity
+    return kept
 
 
 def _sampled_spectrum(loop: SampledLoop, min_re: float | None, count: int | None):
@@ -846,30 +1074,88 @@ def predict_loop(sc: Scenario, loop: SampledLoop, duration: float | None = None)
     duration : float, optional
         Override of [sim] duration [s].
     """
-    import scipy.sparse
-
     rate = sc.loop.rate
     ts_ = 1.0 / rate
     dur = float(sc.sim.duration if duration is None else duration)
     nper = int(np.floor(dur * rate + 0.5))  # llround for positive values
     if nper < 1:
         raise ScenarioError("sim.duration", "a duration of at least one loop period", dur)
-    phi = scipy.sparse.csr_matrix(loop.Phi)
-    rho = np.array([reference(sc, float(k) * ts_) for k in range(nper)])
-    drive = rho @ loop.Gamma.T + loop.c  # (N, m)
     np_ = loop.n_plant
-    xs = np.empty((nper, np_))
-    uu = np.empty(nper)
-    cu = loop.Cu
-    xk = loop.x0.copy()
-    for k in range(nper):
-        xs[k] = xk[:np_]
-        uu[k] = cu @ xk
-        xk = phi @ xk + drive[k]
+    red = _reduction_for_prediction(loop)
+    hist = red.max_delay + 1
+    budget.check(
+        "sim.duration",
+        budget.array_bytes(nper, np_ + 8) + budget.array_bytes(nper + hist, red.n),
+        got=f"{dur:g} s ({nper} periods at {rate:g} Hz)",
+        what="a prediction",
+    )
+    rho = np.array([reference(sc, float(k) * ts_) for k in range(nper)])
+    xs, uu = _propagate(loop, red, rho, nper)
     uu += rho @ loop.Du
     t = np.arange(nper) * ts_
     plant = linear_plant(sc)
     return Prediction(t, xs, uu, rho[:, 0].copy(), tuple(plant.state_labels), loop)
+
+
+def _reduction_for_prediction(loop: SampledLoop):
+    """The copy chains of P that also carry no reference or constant input (their values are
+    their roots' past values exactly)."""
+    return reduce_map(loop.P, computed=np.any(loop.Gamma != 0.0, axis=1) | (loop.c != 0.0))
+
+
+def _propagate(loop: SampledLoop, red, rho: np.ndarray, nper: int):
+    """X_{k+1} = P X_k + Gamma rho_k + c on the computed states only: a copy at depth d of root
+    j holds y_{k-d}[j], read from the history of y (the initial X supplies the past)."""
+    keep = red.keep
+    n = keep.size
+    dmax = red.max_delay
+    pos = np.full(loop.size, -1)
+    pos[keep] = np.arange(n)
+    hist = np.zeros((nper + dmax + 1, n))
+    known = np.zeros((dmax + 1, n), dtype=bool)
+    x0 = loop.x0
+    hist[dmax] = x0[keep]
+    known[0] = True
+    cop = np.flatnonzero(red.depth > 0)
+    rr, dd = pos[red.root[cop]], red.depth[cop]
+    exact = True
+    for j, d, v in zip(rr, dd, x0[cop], strict=True):
+        if known[d, j] and hist[dmax - d, j] != v:
+            exact = False
+            break
+        hist[dmax - d, j] = v
+        known[d, j] = True
+    drive = loop.Gamma[keep]
+    cvec = loop.c[keep]
+    np_ = loop.n_plant
+    xs = np.empty((nper, np_))
+    uu = np.empty(nper)
+    if not exact or np.any(pos[:np_] < 0):
+        # an initial state the reduced history cannot hold: propagate P itself
+        xk = x0.copy()
+        full_drive = loop.Gamma
+        for k in range(nper):
+            xs[k] = xk[:np_]
+            uu[k] = loop.Cu @ xk
+            xk = loop.P @ xk + full_drive @ rho[k] + loop.c
+        return xs, uu
+    # u_k = Cu . X_k: the command reads copies (the delay lines' outputs) through their roots
+    cu_terms: dict[int, np.ndarray] = {}
+    for i in np.flatnonzero(loop.Cu):
+        d = int(red.depth[i])
+        cu_terms.setdefault(d, np.zeros(n))[pos[red.root[i]]] += loop.Cu[i]
+    terms = [(d, c) for d, c in red.terms]
+    plant_idx = pos[:np_]
+    for k in range(nper):
+        row = dmax + k
+        yk = hist[row]
+        xs[k] = yk[plant_idx]
+        uu[k] = sum(float(c @ hist[row - d]) for d, c in cu_terms.items())
+        nxt = drive @ rho[k] + cvec
+        for d, c in terms:
+            nxt = nxt + c @ hist[row - d]
+        hist[row + 1] = nxt
+    return xs, uu
 
 
 def linear_settling(

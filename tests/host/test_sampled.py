@@ -1,5 +1,7 @@
 """tauctl.sampled: the exact one-period map of the sampled loop and its spectrum."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -7,11 +9,20 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
-from tauctl.errors import ScenarioError
+from tauctl import budget
+from tauctl.errors import BudgetError, ScenarioError
 from tauctl.models import closed_loop, linear_plant
 from tauctl.quantize import quantize
-from tauctl.sampled import integer_delay, loop_spectrum, sampled_loop, sampled_spectrum
-from tauctl.scenario import loads
+from tauctl.sampled import (
+    firmware_loop,
+    integer_delay,
+    loop_spectrum,
+    predict_loop,
+    reference,
+    sampled_loop,
+    sampled_spectrum,
+)
+from tauctl.scenario import load, loads, with_controller_params
 from tauctl.spectrum import rightmost_roots
 
 
@@ -206,3 +217,74 @@ def test_sampled_pid_tdf_matches_its_recursion():
         uprev = u
         X = loop.Phi @ X
         assert_allclose(X[:2], x, rtol=1e-9, atol=1e-15)
+
+
+# --------------------------------------------------------------------------- long delay lines
+SCEN = Path(__file__).resolve().parents[2] / "scenarios"
+SHIPPED_LOOPS = [
+    p for p in sorted(SCEN.glob("*.toml")) if "dde" not in p.stem and "long-delay" not in p.stem
+]
+
+
+@pytest.mark.parametrize("path", SHIPPED_LOOPS, ids=lambda p: p.stem)
+def test_structured_spectrum_equals_the_dense_one(path):
+    # Every shipped loop, both methods: the same roots right of Re s = -120 (dense eigenvalues
+    # of Phi as the reference; 1e-9 relative covers the dense solver's own error on the split
+    # triple root of ochoa2019-pr-sigma-star, 4e-10 against a 40-digit Newton), the structured
+    # count certified.
+    sc = load(path)
+    loop = firmware_loop(sc, quantize(sc))
+    dense = loop_spectrum(loop, method="dense", min_re=-120.0)
+    struct = loop_spectrum(loop, method="structured", min_re=-120.0)
+    assert struct.method == "structured" and struct.certificate["ok"], struct.certificate
+    assert struct.certificate["count"] == sum(r.multiplicity for r in dense.roots)
+    got = np.array([r.value for r in struct.roots])
+    for r in dense.roots:
+        assert np.min(np.abs(got - r.value)) <= 1e-9 * abs(r.value)
+
+
+def test_a_long_delay_line_is_certified_where_the_dense_problem_is_refused():
+    # ochoa2019-pr-sigma-star-long-delay: 5000 samples; the dense eigenproblem of the 5009-state
+    # map (12 x 8 x 5009^2 bytes) exceeds the 2 GiB default budget and is refused up front,
+    # naming the delay; the structured one is certified
+    sc = load(SCEN / "ochoa2019-pr-sigma-star-long-delay.toml")
+    cfg = quantize(sc)
+    with pytest.raises(BudgetError, match=r"^controller\.tau: expected a dense 5009 x 5009 "):
+        sampled_spectrum(sc, cfg, count=4, method="dense")
+    sp = sampled_spectrum(sc, cfg, count=4)
+    assert sp.method == "structured" and sp.certificate["ok"]
+    assert sp.certificate["count"] == sp.certificate["found"] >= 4
+    # The continuous design has a triple root at -sigma* = -1.993999 (Eqs. 57-59 time-scaled,
+    # the scenario's provenance); sampling splits it by O((Ts/tau)^(1/3)) but its mean moves by
+    # O(Ts/tau): the three sampled roots nearest -sigma* average to it within 3 %
+    vals = np.array([r.value for r in sampled_spectrum(sc, cfg, min_re=-4.0).roots])
+    near = vals[np.argsort(np.abs(vals + 1.993999))][:3]
+    assert_allclose(np.mean(near).real, -1.993999, rtol=0.03)
+    assert abs(np.mean(near).imag) < 1e-9
+
+
+def test_predict_of_a_long_line_is_the_dense_recurrence():
+    # predict_loop propagates the reduced recurrence (copies read from the history); the
+    # reference is X_{k+1} = Phi X_k + Gamma rho_k + c with the dense Phi (numpy), 1e-12 of the
+    # largest state
+    sc = load(SCEN / "szaksz2021-pd-stable.toml")
+    sc = with_controller_params(sc, {"tau": 0.06})  # 600 samples at 10 kHz
+    loop = sampled_loop(sc)
+    pr = predict_loop(sc, loop, duration=0.3)
+    phi = loop.Phi
+    x = loop.x0.copy()
+    xs, us = [], []
+    for k in range(pr.t.size):
+        rho = reference(sc, k / sc.loop.rate)
+        xs.append(x[: loop.n_plant].copy())
+        us.append(loop.Cu @ x + loop.Du @ rho)
+        x = phi @ x + loop.Gamma @ rho + loop.c
+    xs = np.array(xs)
+    assert_allclose(pr.x, xs, rtol=0, atol=1e-12 * np.max(np.abs(xs)))
+    assert_allclose(pr.u, us, rtol=0, atol=1e-12 * np.max(np.abs(us)))
+
+
+def test_a_prediction_too_long_for_the_budget_is_refused():
+    sc = load(SCEN / "szaksz2021-pd-stable.toml")
+    with budget.limit("1M"), pytest.raises(BudgetError, match=r"^sim\.duration: expected a "):
+        predict_loop(sc, sampled_loop(sc), duration=100.0)

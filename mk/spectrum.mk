@@ -16,7 +16,7 @@ spectrum-check: host-native
 
 BENCH_STEPS += bench-spectrum
 
-## bench-spectrum: ms per spectrum call (continuous and sampled) per shipped scenario -> build/bench.d/spectrum.json
-bench-spectrum: host-native
+## bench-spectrum: spectrum engines (shipped scenarios, spring-mass chains with the tdcpy peer, delay lines of 500..65 535 samples) -> build/bench.d/spectrum.json
+bench-spectrum: $(SETUP_STAMP) host-native
 	@mkdir -p $(BUILD)/bench.d
-	$(Q)$(PY) -m tauctl.commands.spectrum --bench $(BUILD)/bench.d/spectrum.json scenarios
+	$(Q)$(PY) scripts/bench_spectrum.py $(BUILD)/bench.d/spectrum.json --scenarios scenarios

@@ -24,6 +24,7 @@ def test_errors_are_also_builtin_types():
     assert issubclass(tauctl.QuantizationError, ValueError)
     assert issubclass(tauctl.SimulationError, RuntimeError)
     assert issubclass(tauctl.LinkError, RuntimeError)
+    assert issubclass(tauctl.BudgetError, ValueError)
     assert all(issubclass(e, tauctl.TauctlError) for e in (tauctl.ScenarioError, tauctl.LinkError))
 
 

@@ -245,6 +245,7 @@ EXPECT_STABLE = {
     "araujo2021-tc2-k": True,
     "araujo2021-tc2-k0": False,
     "dde-lambert": True,
+    "ochoa2019-pr-sigma-star-long-delay": True,  # Eqs. (57)-(59) time-scaled: -sigma* = -1.994
 }
 
 

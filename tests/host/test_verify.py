@@ -18,7 +18,12 @@ SCN = ROOT / "scenarios"
 
 
 @pytest.mark.parametrize(
-    "name", ["szaksz2021-pd-stable", "araujo2021-tc1-k", "ochoa2019-pr-table1-sigma6"]
+    "name",
+    [
+        "szaksz2021-pd-stable",
+        "araujo2021-tc1-k",
+        "ochoa2019-pr-table1-sigma6",
+    ],
 )
 def test_verify_passes_on_shipped_scenario(name):
     v = verify.verify_scenario(scenario.load(SCN / f"{name}.toml"))
@@ -32,6 +37,19 @@ def test_verify_passes_on_shipped_scenario(name):
     best = min(v.identified, key=lambda z: abs(z - s1))
     assert abs(best.real - s1.real) <= 0.01 * abs(s1.real)
     assert abs(best.imag - s1.imag) <= 0.01 * abs(s1.imag) + 1e-9
+
+
+def test_verify_passes_with_a_5000_sample_delay_line():
+    # ochoa2019-pr-sigma-star-long-delay: the sigma* design time-scaled to tau = 0.5 s at 10 kHz
+    # (the scenario's provenance). The sampled spectrum is the structured one (a 5009-state map);
+    # the identified pair next to the split triple root is the sampled one to 1 % (the check's
+    # tolerance); the triple's members are not observable in the experiment (noted, not judged)
+    v = verify.verify_scenario(scenario.load(SCN / "ochoa2019-pr-sigma-star-long-delay.toml"))
+    assert v.passed, [c for c in v.checks if not c.passed]
+    pair = next(z for z in v.sampled if z.imag > 10.0)
+    best = min(v.identified, key=lambda z: abs(z - pair))
+    assert abs(best.real - pair.real) <= 0.01 * abs(pair.real)
+    assert abs(best.imag - pair.imag) <= 0.01 * abs(pair.imag)
 
 
 def test_verify_judges_the_split_triple_root_through_its_cluster_mean():

@@ -53,6 +53,13 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="continuous model: add the computation delay + Ts/2 of the sampled loop",
     )
+    p.add_argument(
+        "--memory-budget",
+        default=None,
+        metavar="SIZE",
+        help="refuse an analysis that would need more memory than SIZE (bytes, or 512M, 2G; "
+        "default 2G or $TAUCTL_MEMORY_BUDGET)",
+    )
     p.set_defaults(func=run)
 
 
@@ -65,25 +72,29 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError("--count", "an integer >= 1", args.count)
     if args.min_re is not None and not math.isfinite(args.min_re):
         raise ScenarioError("--min-re", "a finite number", args.min_re)
+    from ..budget import limit, parse_size
+
+    cap = None if args.memory_budget is None else parse_size(args.memory_budget, "--memory-budget")
     sc = load(args.file)
     count = args.count if (args.count is not None or args.min_re is not None) else 10
-    if args.model == "sampled":
-        from ..quantize import quantize
-        from ..sampled import sampled_spectrum
+    with limit(cap):
+        if args.model == "sampled":
+            from ..quantize import quantize
+            from ..sampled import sampled_spectrum
 
-        spec = sampled_spectrum(sc, quantize(sc), min_re=args.min_re, count=count)
-        out = spec.as_dict()
-    else:
-        dde = closed_loop(sc, sampling_delay=args.sampling_delay)
-        spec = rightmost_roots(dde, min_re=args.min_re, count=count)
-        out = spec.as_dict()
+            spec = sampled_spectrum(sc, quantize(sc), min_re=args.min_re, count=count)
+            out = spec.as_dict()
+        else:
+            dde = closed_loop(sc, sampling_delay=args.sampling_delay)
+            spec = rightmost_roots(dde, min_re=args.min_re, count=count)
+            out = spec.as_dict()
     out = {"scenario": sc.name, "model": args.model, **out}
     if args.json:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         _print_table(out)
-    if args.model == "continuous" and not out["certificate"]["ok"]:
+    if not out["certificate"].get("ok", True):
         print(f"warning: certificate not closed: {out['certificate']['note']}", file=sys.stderr)
     return 0
 
@@ -101,78 +112,15 @@ def _print_table(out: dict) -> None:
             f"  certificate {state}: {c['count']} roots (argument principle) in "
             f"[{x0:.6g}, {x1:.6g}] x [{y0:.6g}, {y1:.6g}], {c['found']} found"
         )
-    else:
+    elif "deadbeat" in c:
         print(
             f"  finite eigenproblem of size {c['size']} ({c['deadbeat']} deadbeat), Ts = "
             f"{c['Ts']:g} s"
         )
-
-
-def bench(out_path: str, scenario_dir: str = "scenarios", repeats: int = 5) -> dict:
-    """Milliseconds per call (median of ``repeats``) of both models for each shipped scenario.
-
-    Written as ``{"spectrum": {...}}`` to out_path (a build/bench.d fragment). The 4-state,
-    2-delay case is araujo2021-tc1-k (Eq. 14 with tau_f = 0.04 s, tau_g = 0.05 s).
-    """
-    import glob
-    import os
-    import statistics
-    import time
-
-    from ..models import closed_loop
-    from ..quantize import quantize
-    from ..sampled import sampled_spectrum
-    from ..scenario import load
-    from ..spectrum import rightmost_roots
-
-    cont: dict[str, float] = {}
-    samp: dict[str, float] = {}
-    certified: dict[str, bool] = {}
-    for path in sorted(glob.glob(os.path.join(scenario_dir, "*.toml"))):
-        sc = load(path)
-        dde = closed_loop(sc)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            spec = rightmost_roots(dde, count=10)
-            times.append(time.perf_counter() - t0)
-        cont[sc.name] = round(1e3 * statistics.median(times), 3)
-        certified[sc.name] = bool(spec.certificate.ok)
-        if sc.kind == "dde":
-            continue
-        cfg = quantize(sc)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            sampled_spectrum(sc, cfg, count=10)
-            times.append(time.perf_counter() - t0)
-        samp[sc.name] = round(1e3 * statistics.median(times), 3)
-    key = "araujo2021-tc1-k"
-    out = {
-        "spectrum": {
-            "continuous_ms": cont,
-            "sampled_ms": samp,
-            "certified": certified,
-            "four_state_two_delay_ms": cont.get(key),
-            "four_state_two_delay_case": key,
-            "repeats": repeats,
-            "call": (
-                "rightmost_roots(closed_loop(sc), count=10); sampled_spectrum(sc, cfg, count=10)"
-            ),
-        }
-    }
-    with open(out_path, "w", encoding="utf-8") as fh:
-        json.dump(out, fh, indent=2, sort_keys=True)
-        fh.write("\n")
-    return out
-
-
-if __name__ == "__main__":  # python -m tauctl.commands.spectrum --bench OUT [DIR]
-    if len(sys.argv) >= 3 and sys.argv[1] == "--bench":
-        res = bench(sys.argv[2], sys.argv[3] if len(sys.argv) > 3 else "scenarios")
-        print(json.dumps(res["spectrum"]["continuous_ms"], indent=1), file=sys.stderr)
-        sys.exit(0)
-    print(
-        "usage: python -m tauctl.commands.spectrum --bench OUT.json [SCENARIO_DIR]", file=sys.stderr
-    )
-    sys.exit(2)
+    else:
+        state = "ok" if c["ok"] else "NOT closed"
+        print(
+            f"  certificate {state}: {c['count']} eigenvalues of the size-{c['size']} map "
+            f"(argument principle) outside |z| = exp({c['min_re']:.6g} Ts), {c['found']} found, "
+            f"Ts = {c['Ts']:g} s"
+        )

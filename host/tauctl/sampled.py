@@ -53,12 +53,12 @@ import numpy as np
 from . import budget
 from .errors import ModelError, ScenarioError
 from .models import LinearPlant, fblin_coordinates, linear_plant
-from .numerics import single_thread_blas, union_groups
+from .numerics import single_thread_blas
 from .quantize import FirmwareConfig
 from .scenario import Scenario
 from .spectrum import Root
+from .zroots import eigenvalues_with_bounds, group_close, roots_outside
 from .zroots import reduce as reduce_map
-from .zroots import roots_outside
 
 __all__ = [
     "SampledLoop",
@@ -717,26 +717,6 @@ def _scc_blocks(a: np.ndarray) -> list[list[int]]:
     return comps
 
 
-def _eig_block(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eigenvalues of a (balanced) block, first-order error bounds kappa_i eps ||A||, and the
-    backward error ||(A - z I) v|| / (||A|| ||v||) of each computed eigenpair."""
-    import scipy.linalg
-
-    if a.shape[0] == 1:
-        z = a.reshape(1).astype(complex)
-        return z, np.array([_EPS * abs(a[0, 0])]), np.zeros(1)
-    ab, (scale, perm) = scipy.linalg.matrix_balance(a, permute=True, separate=True)
-    w, vl, vr = scipy.linalg.eig(ab, left=True, right=True)
-    nrm = max(np.linalg.norm(ab, 2), 1e-300)
-    ny = np.linalg.norm(vl, axis=0)
-    nx = np.linalg.norm(vr, axis=0)
-    den = np.abs(np.einsum("ij,ij->j", vl.conj(), vr)) / (ny * nx)
-    with np.errstate(divide="ignore"):
-        bounds = np.where(den > 0, _EPS * nrm / den, np.inf)
-    res = np.linalg.norm(ab @ vr - vr * w, axis=0) / (nrm * nx)
-    return w, bounds, res
-
-
 def firmware_loop(sc: Scenario, cfg: FirmwareConfig) -> SampledLoop:
     """The sampled loop the firmware runs: ``sc`` with the quantized gains and integer delays of
     ``cfg`` (:func:`tauctl.quantize.quantize` of ``sc``)."""
@@ -897,7 +877,7 @@ def _sampled_spectrum(loop: SampledLoop, min_re: float | None, count: int | None
         if len(comp) == 1 and sub[0, 0] == 0.0:
             deadbeat += 1
             continue
-        w, b, r = _eig_block(sub)
+        w, b, r = eigenvalues_with_bounds(sub)
         zs.extend(w.tolist())
         bounds.extend(b.tolist())
         resid.extend(r.tolist())
@@ -905,7 +885,7 @@ def _sampled_spectrum(loop: SampledLoop, min_re: float | None, count: int | None
     bnd = np.array(bounds)
     res_arr = np.array(resid)
     roots: list[tuple[Root, complex]] = []
-    for grp in _group(z, bnd):
+    for grp in group_close(z, bnd):
         zm = complex(np.mean(z[grp]))
         if abs(zm.imag) <= 1e-14 * max(abs(zm), 1e-300) * len(grp):
             zm = complex(zm.real, 0.0)
@@ -935,27 +915,6 @@ def _sampled_spectrum(loop: SampledLoop, min_re: float | None, count: int | None
     return SampledSpectrum(
         tuple(r for r, _ in roots), tuple(zz for _, zz in roots), deadbeat, a.shape[0], loop.Ts
     )
-
-
-def _group(z: np.ndarray, bnd: np.ndarray) -> list[list[int]]:
-    """Eigenvalues closer than 10x their error bounds (plus 1e-12 relative) form one root.
-
-    A defective m-fold eigenvalue is computed as m eigenvalues eps^(1/m) apart whose condition
-    numbers are ~eps^(1/m - 1), so the bounds cover the spread and the group is reported once
-    (the mean of a cluster is well conditioned). Distinct well-conditioned eigenvalues have
-    bounds ~eps ||Phi|| and are never merged."""
-    n = z.size
-    if not n:
-        return []
-    dist = np.abs(z[:, None] - z[None, :])
-    mag = np.maximum(np.abs(z)[:, None], np.abs(z)[None, :])
-    tol = 10.0 * (bnd[:, None] + bnd[None, :]) + 1e-12 * np.maximum(mag, 1e-300)
-    # Eigenvalues whose error bound is not small against their modulus (the ill-conditioned
-    # ones deep inside the unit disc, |s| huge) are never merged: the bound says nothing.
-    ok = bnd < 1e-2 * np.abs(z)
-    close = (dist <= tol) & ok[:, None] & ok[None, :]
-    ii, jj = np.nonzero(np.triu(close, 1))
-    return union_groups(n, zip(ii.tolist(), jj.tolist(), strict=True))
 
 
 # ----------------------------------------------------------------------------- time response

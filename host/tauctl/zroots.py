@@ -41,9 +41,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ModelError
-from .numerics import ContourError, disk_moments, newton, phase_change
+from .numerics import ContourError, disk_moments, newton, phase_change, union_groups
 
-__all__ = ["Reduction", "reduce", "ZRoot", "ZRoots", "roots_outside", "DENSE_COMPANION"]
+__all__ = [
+    "Reduction",
+    "reduce",
+    "ZRoot",
+    "ZRoots",
+    "roots_outside",
+    "eigenvalues_with_bounds",
+    "group_close",
+    "DENSE_COMPANION",
+]
 
 _EPS = float(np.finfo(float).eps)
 #: Largest companion (n_b (1 + D) rows) solved densely as the exact finite eigenproblem.
@@ -356,12 +365,54 @@ class _FastT:
         return self.ts * np.sum(z[:, None] * w, axis=1) - np.trace(x, axis1=1, axis2=2)
 
 
-# ----------------------------------------------------------------------------- seeds
-def _companion_roots(mats: dict[int, np.ndarray], ts: float) -> np.ndarray:
-    """All nonzero roots s (Im s >= 0) of det(z I - sum_d C_d z^-d), as eigenvalues of the block
-    companion of y_{k+1} = sum_d C_d y_{k-d} (exact finite problem)."""
+# ----------------------------------------------------------------------------- finite blocks
+def eigenvalues_with_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues of a (balanced) block, first-order error bounds kappa_i eps ||A||, and the
+    backward error ||(A - z I) v|| / (||A|| ||v||) of each computed eigenpair."""
     import scipy.linalg
 
+    if a.shape[0] == 1:
+        z = a.reshape(1).astype(complex)
+        return z, np.array([_EPS * abs(a[0, 0])]), np.zeros(1)
+    ab, (scale, perm) = scipy.linalg.matrix_balance(a, permute=True, separate=True)
+    w, vl, vr = scipy.linalg.eig(ab, left=True, right=True)
+    nrm = max(np.linalg.norm(ab, 2), 1e-300)
+    ny = np.linalg.norm(vl, axis=0)
+    nx = np.linalg.norm(vr, axis=0)
+    den = np.abs(np.einsum("ij,ij->j", vl.conj(), vr)) / (ny * nx)
+    with np.errstate(divide="ignore"):
+        bounds = np.where(den > 0, _EPS * nrm / den, np.inf)
+    res = np.linalg.norm(ab @ vr - vr * w, axis=0) / (nrm * nx)
+    return w, bounds, res
+
+
+def group_close(z: np.ndarray, bnd: np.ndarray) -> list[list[int]]:
+    """Eigenvalues closer than 10x their error bounds (plus 1e-12 relative) form one root.
+
+    A defective m-fold eigenvalue is computed as m eigenvalues eps^(1/m) apart whose condition
+    numbers are ~eps^(1/m - 1), so the bounds cover the spread and the group is reported once
+    (the mean of a cluster is well conditioned). Distinct well-conditioned eigenvalues have
+    bounds ~eps ||A|| and are never merged."""
+    n = z.size
+    if not n:
+        return []
+    dist = np.abs(z[:, None] - z[None, :])
+    mag = np.maximum(np.abs(z)[:, None], np.abs(z)[None, :])
+    tol = 10.0 * (bnd[:, None] + bnd[None, :]) + 1e-12 * np.maximum(mag, 1e-300)
+    # Eigenvalues whose error bound is not small against their modulus (the ill-conditioned
+    # ones deep inside the unit disc, |s| huge) are never merged: the bound says nothing.
+    ok = bnd < 1e-2 * np.abs(z)
+    close = (dist <= tol) & ok[:, None] & ok[None, :]
+    ii, jj = np.nonzero(np.triu(close, 1))
+    return union_groups(n, zip(ii.tolist(), jj.tolist(), strict=True))
+
+
+# ----------------------------------------------------------------------------- seeds
+def _companion_roots(mats: dict[int, np.ndarray], ts: float, grouped: bool = False):
+    """All nonzero roots s (Im s >= 0) of det(z I - sum_d C_d z^-d), as eigenvalues of the block
+    companion of y_{k+1} = sum_d C_d y_{k-d} (exact finite problem). With ``grouped``, returns
+    (s, multiplicities): eigenvalues within their error bounds are one root (the mean), as the
+    dense method reports them (:func:`group_close`)."""
     n = next(iter(mats.values())).shape[0]
     dmax = max(mats)
     size = n * (dmax + 1)
@@ -370,10 +421,22 @@ def _companion_roots(mats: dict[int, np.ndarray], ts: float) -> np.ndarray:
         big[:n, d * n : (d + 1) * n] += c
     if dmax:
         big[n:, :-n] = np.eye(n * dmax)
-    z = scipy.linalg.eigvals(big, check_finite=False)
-    z = z[np.isfinite(z) & (np.abs(z) > 1e-10)]  # |z| <= 1e-10: the dense method's deadbeat
-    s = np.log(z.astype(complex)) / ts
-    return s[s.imag >= 0.0]
+    z, bnd, _ = eigenvalues_with_bounds(big)
+    fin = np.isfinite(z)
+    z, bnd = z[fin], bnd[fin]
+    if grouped:
+        groups = group_close(z, bnd)
+        zm = np.array([np.mean(z[g]) for g in groups], dtype=complex)
+        mult = np.array([len(g) for g in groups])
+    else:
+        zm, mult = z.astype(complex), np.ones(z.size, dtype=int)
+    keep = np.abs(zm) > 1e-10  # |z| <= 1e-10: the dense method's deadbeat
+    zm, mult = zm[keep], mult[keep]
+    real = np.abs(zm.imag) <= 1e-14 * np.abs(zm) * mult
+    zm = np.where(real, zm.real + 0j, zm)
+    s = np.log(zm) / ts
+    up = s.imag >= 0.0
+    return (s[up], mult[up]) if grouped else s[up]
 
 
 def _branch_roots(
@@ -825,7 +888,7 @@ def roots_outside(
         mats = _block_mats(red, idx)
         delays = [d for d in mats if d >= 1]
         if not delays or idx.size * (1 + max(delays)) <= DENSE_COMPANION:
-            parts.append((None, mats, None, _companion_roots(mats, ts)))
+            parts.append((None, mats, None, _companion_roots(mats, ts, grouped=True)))
             continue
         blk = _Block(mats, ts)
         seeds = _seeds(mats, ts, lo)
@@ -836,7 +899,8 @@ def roots_outside(
         margin = 0.1 * max(1.0, abs(first)) if np.isfinite(first) else 0.0
         parts.append((blk, mats, seeds, _refine(blk, seeds, first, margin)))
     if min_re is None:
-        allc = np.concatenate([c for *_, c in parts]) if parts else np.zeros(0, dtype=complex)
+        cands = [c[0] if isinstance(c, tuple) else c for *_, c in parts]
+        allc = np.concatenate(cands) if cands else np.zeros(0, dtype=complex)
         min_re = _line_for_count(np.concatenate([allc, np.conj(allc[allc.imag > 0])]), cnt)
     min_re = float(min_re)
     if -min_re * red.max_delay * ts > 700.0:
@@ -849,11 +913,12 @@ def roots_outside(
     notes = []
     for blk, _mats, seeds, cands in parts:
         if blk is None:  # the block's exact finite eigenproblem
-            mirrored = _mirror([ZRoot(complex(x), 1, 0.0, True) for x in cands], ts)
-            mirrored = [r for r in mirrored if r.s.real >= min_re]
+            vals, mult = cands
+            rs = [ZRoot(complex(x), int(k), 0.0, True) for x, k in zip(vals, mult, strict=True)]
+            mirrored = [r for r in _mirror(rs, ts) if r.s.real >= min_re]
             roots.extend(mirrored)
-            total += len(mirrored)
-            found += len(mirrored)
+            total += sum(r.multiplicity for r in mirrored)
+            found += sum(r.multiplicity for r in mirrored)
             continue
         margin = 0.05 * max(1.0, abs(min_re))
         pts = cands[cands.real >= min_re - margin]

@@ -240,7 +240,7 @@ def test_structured_spectrum_equals_the_dense_one(path):
     assert struct.certificate["count"] == sum(r.multiplicity for r in dense.roots)
     got = np.array([r.value for r in struct.roots])
     for r in dense.roots:
-        assert np.min(np.abs(got - r.value)) <= 1e-9 * abs(r.value)
+        assert np.min(np.abs(got - r.value)) <= 1e-9 * max(abs(r.value), 1.0)  # s = 0 open loop
 
 
 def test_a_long_delay_line_is_certified_where_the_dense_problem_is_refused():
@@ -288,3 +288,42 @@ def test_a_prediction_too_long_for_the_budget_is_refused():
     sc = load(SCEN / "szaksz2021-pd-stable.toml")
     with budget.limit("1M"), pytest.raises(BudgetError, match=r"^sim\.duration: expected a "):
         predict_loop(sc, sampled_loop(sc), duration=100.0)
+
+
+def _variants():
+    """Loops no shipped scenario has: the plain PR law (Ochoa-Ortega et al. 2019 Eq. 42 on the
+    measured state), an open loop, fractional sensing and actuation transport delays with exact
+    velocities, a user (linear) plant with a 40-sample line."""
+    import dataclasses as dc
+
+    sig = load(SCEN / "ochoa2019-pr-sigma-star.toml")
+    pr = {**sig.controller.params, "kp": 3.0, "kr": 1.0, "alpha1": 0.0, "alpha2": 0.0}
+    pr["tau"] = 0.03  # 300 samples at 10 kHz
+    yield "pr", dc.replace(sig, controller=dc.replace(sig.controller, kind="pr", params=pr))
+    pd = load(SCEN / "szaksz2021-pd-stable.toml")
+    yield "none", dc.replace(pd, controller=dc.replace(pd.controller, kind="none", params={}))
+    yield (
+        "transport",
+        dc.replace(
+            with_controller_params(pd, {"tau": 0.03}),
+            sensor=dc.replace(pd.sensor, delay=1.5e-4, velocity="exact"),
+            actuator=dc.replace(pd.actuator, delay=2.3e-4),
+        ),
+    )
+    yield "linear", _osc('kind = "pd"\nkp = 30.0\nkd = 2.0\ntau = 0.4')
+
+
+@pytest.mark.parametrize(
+    "name, sc", list(_variants()), ids=lambda v: v if isinstance(v, str) else ""
+)
+def test_structured_spectrum_of_other_laws_and_delays(name, sc):
+    # as test_structured_spectrum_equals_the_dense_one (dense eigenvalues of Phi as the
+    # reference, 1e-9 relative), on the families and options the shipped loops do not cover
+    loop = sampled_loop(sc)
+    dense = loop_spectrum(loop, method="dense", min_re=-80.0)
+    struct = loop_spectrum(loop, method="structured", min_re=-80.0)
+    assert struct.certificate["ok"], struct.certificate
+    assert struct.certificate["count"] == sum(r.multiplicity for r in dense.roots), name
+    got = np.array([r.value for r in struct.roots])
+    for r in dense.roots:
+        assert np.min(np.abs(got - r.value)) <= 1e-9 * max(abs(r.value), 1.0)  # s = 0 open loop

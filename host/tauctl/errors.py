@@ -13,6 +13,7 @@ __all__ = [
     "SimulationError",
     "LinkError",
     "BudgetError",
+    "OutputError",
 ]
 
 
@@ -72,3 +73,15 @@ class BudgetError(TauctlError, ValueError):
         if got is not None:
             msg += f", got {got}"
         super().__init__(msg)
+
+
+class OutputError(TauctlError, OSError):
+    """An output cannot be written where asked: a missing folder, a directory or socket in the
+    way, no permission, a full disk (:mod:`tauctl.output`). Nothing is left behind; the message
+    names the option and the path."""
+
+    def __init__(self, option: str, path: str, reason: str) -> None:
+        self.option = option
+        self.path = path
+        self.reason = reason
+        super().__init__(f"{option}: {path}: {reason}")

@@ -64,8 +64,33 @@ typedef struct {
     int what;   /* 1 = input switch, 2 = sensing instant */
 } split_t;
 
+typedef struct {
+    double *rows;
+    int64_t max_rows;
+} row_store_t;
+
+static int store_row(void *ctx, int64_t k, const double *row, int ncol)
+{
+    row_store_t *st = ctx;
+    if (k < st->max_rows) {
+        memcpy(st->rows + (size_t)k * (size_t)ncol, row, sizeof(double) * (size_t)ncol);
+    }
+    return 0;
+}
+
 tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
                   double *rows, int64_t max_rows, sim_run_result_t *res)
+{
+    row_store_t st = {rows, max_rows};
+    tau_err_t err = sim_run_sink(p, cfg, ctrl, ctx, rows ? store_row : NULL, &st, res);
+    if (err == TAU_OK) {
+        res->n_rows = rows ? (res->n_rows < max_rows ? res->n_rows : max_rows) : 0;
+    }
+    return err;
+}
+
+tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
+                       sim_row_fn sink, void *sink_ctx, sim_run_result_t *res)
 {
     tau_err_t err = sim_run_check(cfg);
     if (err != TAU_OK) {
@@ -176,8 +201,9 @@ tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, vo
                                            : ((i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0);
         const double u_after = (i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0;
 
-        if (rows && res->n_rows < max_rows) {
-            double *row = rows + (size_t)res->n_rows * (size_t)ncol;
+        int stop = 0;
+        if (sink) {
+            double row[SIM_MAX_COLS];
             int c = 0;
             row[c++] = tk;
             for (int i = 0; i < p->n_states; i++) {
@@ -190,6 +216,7 @@ tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, vo
             row[c++] = bad_u ? NAN : u;
             row[c++] = u_before;
             row[c++] = (double)status;
+            stop = sink(sink_ctx, k, row, ncol);
             res->n_rows++;
         }
         if (bad_u) {
@@ -223,6 +250,10 @@ tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, vo
         res->t_end = tk + Ts;
         if (!sim_plant_ok(p, cfg->bound)) {
             res->status = SIM_RUN_DIVERGED;
+            break;
+        }
+        if (stop) {
+            res->status = SIM_RUN_STOPPED;
             break;
         }
     }

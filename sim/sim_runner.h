@@ -36,6 +36,7 @@
 #define SIM_RUN_OK 0
 #define SIM_RUN_DIVERGED 1
 #define SIM_RUN_CTRL_FAULT 2 /* the controller returned a non-finite command */
+#define SIM_RUN_STOPPED 3    /* the row sink asked to stop (its caller cancelled, or its output failed) */
 
 #define SIM_HIST_MAX 65536u /* longest sensing/actuation delay in periods + 2 */
 
@@ -79,8 +80,15 @@ typedef struct {
 /* Number of periods a run of cfg produces: round(duration * rate_hz). */
 int64_t sim_run_periods(const sim_run_cfg_t *cfg);
 
-/* Columns per row for plant p: 1 + n_states + n_coords + 4. */
+/* Columns per row for plant p: 1 + n_states + n_coords + 4 (at most SIM_MAX_COLS). */
 int sim_run_columns(const sim_plant_t *p);
+
+#define SIM_MAX_COLS (1 + SIM_MAX_STATES + SIM_MAX_COORDS + 4)
+
+/* Row sink: receives row k (ncol doubles, valid only during the call) as soon as period k is
+ * computed, so a caller can stream a run of any length in constant memory. A nonzero return
+ * stops the run after this row (SIM_RUN_STOPPED). */
+typedef int (*sim_row_fn)(void *ctx, int64_t k, const double *row, int ncol);
 
 /* Check cfg: TAU_ERR_RANGE for a non-positive rate or duration, substeps < 1, negative delays,
  * limits, cpr or noise, or a delay longer than SIM_HIST_MAX - 2 periods. */
@@ -91,5 +99,10 @@ tau_err_t sim_run_check(const sim_run_cfg_t *cfg);
  * Returns TAU_OK with *res filled, or a sim_run_check error. */
 tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
                   double *rows, int64_t max_rows, sim_run_result_t *res);
+
+/* The same loop, each row handed to sink (NULL: none) instead of stored; res->n_rows counts the
+ * rows handed over. */
+tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
+                       sim_row_fn sink, void *sink_ctx, sim_run_result_t *res);
 
 #endif /* SIM_RUNNER_H */

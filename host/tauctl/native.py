@@ -43,6 +43,13 @@ __all__ = [
     "RUN_OK",
     "RUN_DIVERGED",
     "RUN_CTRL_FAULT",
+    "RUN_STOPPED",
+    "STOP_NONE",
+    "STOP_CANCEL",
+    "STOP_WRITE",
+    "Stream",
+    "MAX_COLS",
+    "status_flags",
     "STAGES",
     "ERRS",
     "Q31_MAX",
@@ -300,6 +307,29 @@ class Result(C.Structure):
     ]
 
 
+MAX_COLS = 1 + 16 + NMAX + 4  # SIM_MAX_COLS = 1 + SIM_MAX_STATES + SIM_MAX_COORDS + 4
+
+
+class Stream(C.Structure):
+    """tausim_stream_t: where a streamed run's rows go (sim/harness/tausim.h)."""
+
+    _fields_ = [
+        ("fd", _I32),
+        ("chunk_rows", _I32),
+        ("trace", C.POINTER(_D)),
+        ("trace_cap", _I64),
+        ("cancel", _I32),
+        ("stopped", _I32),
+        ("rows_done", _I64),
+        ("trace_rows", _I64),
+        ("trace_stride", _I64),
+        ("os_errno", _I32),
+        ("status_or", _U32),
+        ("u_cmd_max_abs", _D),
+        ("last", _D * MAX_COLS),
+    ]
+
+
 class FblinPlant(C.Structure):
     _fields_ = [(n, _D) for n in ("k1", "k2", "k3", "k4", "d")]
 
@@ -332,6 +362,7 @@ MIRRORS: dict[str, type[C.Structure]] = {
     "tausim_fw_map_t": FwMap,
     "tausim_job_t": Job,
     "tausim_result_t": Result,
+    "tausim_stream_t": Stream,
 }
 
 # ----------------------------------------------------------------------------- constants (C)
@@ -353,7 +384,8 @@ LOOP_KIND = {
     "receptance": 6,
 }
 CTRL_ZERO, CTRL_FIRMWARE = 0, 1
-RUN_OK, RUN_DIVERGED, RUN_CTRL_FAULT = 0, 1, 2
+RUN_OK, RUN_DIVERGED, RUN_CTRL_FAULT, RUN_STOPPED = 0, 1, 2, 3
+STOP_NONE, STOP_CANCEL, STOP_WRITE = 0, 1, 2
 STAGES = {1: "plant parameters", 2: "run settings", 3: "firmware configuration"}
 ERRS = {
     -1: "TAU_ERR_NULL",
@@ -443,6 +475,10 @@ def load_library() -> C.CDLL:
             C.POINTER(Result),
         ]
         lib.tausim_run.restype = _I32
+        lib.tausim_run_stream.argtypes = [C.POINTER(Job), C.POINTER(Stream), C.POINTER(Result)]
+        lib.tausim_run_stream.restype = _I32
+        lib.tausim_status_flag.argtypes = [_I32]
+        lib.tausim_status_flag.restype = C.c_char_p
         lib.tausim_shape.argtypes = [C.POINTER(Job), C.POINTER(Result), C.POINTER(_I64)]
         lib.tausim_shape.restype = _I32
         lib.tausim_layout_count.restype = _I32
@@ -476,6 +512,19 @@ def load_library() -> C.CDLL:
         check_layout(lib)
         _LIB = lib
         return lib
+
+
+def status_flags() -> dict[int, str]:
+    """Bit -> name of the status column's flags, as the CSV's status_flags column prints them
+    (``tausim_status_flag``: the firmware's TAU_STATUS_* / TAU_LOOP_STATUS_* names and the
+    latched faults in bits 16..23 as FAULT_*)."""
+    lib = load_library()
+    out = {}
+    for b in range(32):
+        name = lib.tausim_status_flag(b)
+        if name is not None:
+            out[b] = name.decode()
+    return out
 
 
 def check_layout(lib: C.CDLL) -> None:

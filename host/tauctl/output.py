@@ -179,6 +179,8 @@ class _Guarded:
     def write(self, data):
         try:
             return self._raw.write(data)
+        except BrokenPipeError:  # the reader went away (| head): the CLI ends quietly
+            raise
         except OSError as exc:
             raise self._fail(exc) from exc
 
@@ -189,11 +191,18 @@ class _Guarded:
     def flush(self) -> None:
         try:
             self._raw.flush()
+        except BrokenPipeError:
+            raise
         except OSError as exc:
             raise self._fail(exc) from exc
 
     def fileno(self) -> int:
         return self._raw.fileno()
+
+    @property
+    def path(self) -> str:
+        """The output as the user named it (``-`` for standard output)."""
+        return self._target.shown
 
     def writable(self) -> bool:
         return True

@@ -16,17 +16,19 @@ driver uses too).
 from __future__ import annotations
 
 import ctypes as C
+import errno
 import math
 import os
-import tempfile
+import stat
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-from .errors import QuantizationError, ScenarioError, SimulationError
+from . import budget
+from .errors import BudgetError, OutputError, QuantizationError, ScenarioError, SimulationError
 from .native import (
     ARM_FIELDS,
     CTRL_FIRMWARE,
@@ -42,11 +44,14 @@ from .native import (
     RUN_DIVERGED,
     RUN_OK,
     STAGES,
+    STOP_CANCEL,
+    STOP_WRITE,
     FblinPlant,
     FblinScales,
     Gain,
     Job,
     Result,
+    Stream,
     load_library,
 )
 from .quantize import FirmwareConfig
@@ -56,13 +61,23 @@ __all__ = [
     "SimResult",
     "simulate",
     "build_job",
-    "write_csv",
+    "check_size",
+    "csv_header",
+    "column_units",
     "state_names",
     "coord_names",
     "STATUS_FAULT_SHIFT",
+    "MAX_PERIODS",
+    "TRACE_BYTES",
 ]
 
 STATUS_FAULT_SHIFT = 16  # tausim_fw.h: latched loop faults ride in bits 16..23 of `status`
+#: Most periods one run may have (duration x rate): about 10 min to 1 h of computing.
+MAX_PERIODS = 2**32
+#: Default size of the bounded in-memory trace of a streamed run (``trace_rows="bounded"``).
+TRACE_BYTES = 32 * 1024**2
+_CHUNK_ROWS = 4096  # rows per write(2) and between checks of a cancel
+_CSV_ROW_EST = 24  # bytes per number in a CSV row, for the disk-space estimate
 
 # ----------------------------------------------------------------------------- names
 _STATE_NAMES = {
@@ -78,6 +93,35 @@ _COORD_NAMES = {
     "two_link_arm": ("theta1", "theta2"),
 }
 _ROTARY = {"flexible_joint", "two_link_arm"}
+
+
+_UNITS = {  # coordinate, rate, input
+    "two_mass": ("m", "m/s", "N"),
+    "flexible_joint": ("rad", "rad/s", "V"),
+    "motion_stage": ("m", "m/s", "N"),
+    "two_link_arm": ("rad", "rad/s", "N m"),
+    "linear": ("SI", "SI/s", "SI"),
+}
+
+
+def column_units(model: str, n: int = 0) -> tuple[str, ...]:
+    """Unit of each column of a run of this plant (as :attr:`SimResult.columns`; ``status`` is
+    a bit field, "")."""
+    q, qd, u = _UNITS[model]
+    states = []
+    for name in state_names(model, n):
+        states.append(qd if name.endswith("_dot") else q)
+    return ("s", *states, *(q for _ in coord_names(model, n)), q, u, u, "")
+
+
+def csv_header(model: str, n: int = 0) -> str:
+    """The header line of ``tauctl sim --out`` for this plant: each column with its unit in
+    brackets (``t [s],x1 [m],…,u_applied [N],status,status_flags``)."""
+    names = (("t",) + state_names(model, n) + tuple(f"meas_{c}" for c in coord_names(model, n))
+             + ("ref", "u_cmd", "u_applied", "status"))
+    units = column_units(model, n)
+    cols = [f"{c} [{u}]" if u else c for c, u in zip(names, units, strict=True)]
+    return ",".join(cols + ["status_flags"]) + "\n"
 
 
 def state_names(model: str, n: int = 0) -> tuple[str, ...]:
@@ -122,6 +166,19 @@ class SimResult:
         Control loop rate used [Hz].
     firmware : dict
         The firmware quantities used: loop kind, full scales, integer delays, gains (m, s).
+    rows : int
+        Periods computed (rows of the whole run; :attr:`data` holds all of them, or every
+        :attr:`stride`-th one when the trace was bounded).
+    stride : int
+        Row i of :attr:`data` is period i * stride (1: every period).
+    last : numpy.ndarray
+        The last row of the run (also when it is not in a decimated :attr:`data`).
+    u_cmd_max_abs : float or None
+        Largest finite |u_cmd| over every period.
+    status_or : int
+        OR of the status column over every period.
+    units : tuple of str
+        Unit of each column (:func:`column_units`).
     """
 
     name: str
@@ -133,6 +190,12 @@ class SimResult:
     cpu_s: float
     rate: float
     firmware: Mapping[str, Any] = field(default_factory=dict)
+    rows: int = -1
+    stride: int = 1
+    last: np.ndarray | None = None
+    u_cmd_max_abs: float | None = None
+    status_or: int = 0
+    units: tuple[str, ...] = ()
 
     @property
     def diverged(self) -> bool:
@@ -153,50 +216,29 @@ class SimResult:
 
     def summary(self) -> dict[str, Any]:
         """A JSON-able summary (no rows)."""
-        d = self.data
+        rows = self.rows if self.rows >= 0 else int(self.data.shape[0])
         out: dict[str, Any] = {
             "scenario": self.name,
             "status": self.status,
-            "rows": int(d.shape[0]),
+            "rows": rows,
             "t_end": self.t_end,
             "rate": self.rate,
             "wall_s": self.wall_s,
             "cpu_s": self.cpu_s,
             "realtime_factor": self.speed,
             "columns": list(self.columns),
+            "units": dict(zip(self.columns, self.units, strict=True)) if self.units else {},
         }
-        if d.shape[0]:
-            last = d[-1]
+        if self.stride != 1:
+            out["trace"] = {"rows": int(self.data.shape[0]), "stride": self.stride}
+        if rows:
+            last = self.last if self.last is not None else self.data[-1]
             out["final"] = {c: float(last[i]) for i, c in enumerate(self.columns) if c != "status"}
-            u = self.col("u_cmd")
-            u = u[np.isfinite(u)]
-            out["u_cmd_max_abs"] = float(np.max(np.abs(u))) if u.size else None
-            st = self.col("status").astype(np.int64)
-            out["faults"] = int(np.bitwise_or.reduce(st >> STATUS_FAULT_SHIFT) & 0xFF)
+            out["u_cmd_max_abs"] = self.u_cmd_max_abs
+            out["faults"] = int((self.status_or >> STATUS_FAULT_SHIFT) & 0xFF)
         out["firmware"] = dict(self.firmware)
         return out
 
-
-def write_csv(result: SimResult, path: str | Path) -> None:
-    """Write the rows as CSV (header line, %.17g numbers, status as an integer), atomically:
-    the file appears complete or not at all."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=str(p.parent))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(",".join(result.columns) + "\n")
-            si = result.columns.index("status")
-            fmt = ["%.17g"] * len(result.columns)
-            fmt[si] = "%d"
-            np.savetxt(f, result.data, delimiter=",", fmt=fmt)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 # ----------------------------------------------------------------------------- job building
@@ -501,12 +543,64 @@ def build_job(
     return job, fw
 
 
+def check_size(
+    sc: Scenario,
+    *,
+    duration: float | None = None,
+    trace_rows: int | None = None,
+    out: IO | None = None,
+    option: str = "--duration",
+) -> int:
+    """Refuse up front a run too long to compute, keep or write: more than :data:`MAX_PERIODS`
+    periods, all rows in memory beyond the memory budget (:mod:`tauctl.budget`), or a CSV larger
+    than the free space where it goes. ``option`` names the input in the message. Returns the
+    number of periods."""
+    rate = float(sc.loop.rate)
+    dur = float(duration if duration is not None else sc.sim.duration)
+    periods = round(dur * rate) if math.isfinite(dur * rate) else math.inf
+    got = f"{dur:g} s ({periods:.4g} periods at {rate:g} Hz)"
+    if not periods <= MAX_PERIODS:
+        raise BudgetError(option, f"a run of at most {MAX_PERIODS} periods (duration x rate)",
+                          f"{got}, about {periods * 1e-6 / 3600:.3g} h of computing at 1 us "
+                          "per period")
+    nq = sc.plant.n_coords if sc.plant is not None else 0
+    ncol = len(column_units(sc.plant.model, nq)) if sc.plant is not None else 1
+    if trace_rows is None:
+        budget.check(option, budget.array_bytes(periods, ncol), got=got,
+                     what="the rows of the whole run in memory")
+    if out is not None:
+        try:
+            fd = out.fileno()
+            regular = stat.S_ISREG(os.fstat(fd).st_mode)
+            vfs = os.fstatvfs(fd)
+            free = vfs.f_bavail * vfs.f_frsize
+        except (OSError, AttributeError, ValueError):
+            regular, free = False, None
+        need = periods * (_CSV_ROW_EST * (ncol + 1))
+        if regular and free is not None and need > free:
+            raise BudgetError(option, f"a CSV that fits the {budget.format_size(free)} free "
+                              f"where {_out_name(out)} goes", f"{got}, which needs an estimated "
+                              f"{budget.format_size(need)}")
+    return int(periods)
+
+
+def _out_name(out: IO) -> str:
+    """The path a user gave for an output file (tauctl.output's files say it), else its name."""
+    name = getattr(out, "path", None) or getattr(out, "name", None)
+    return str(name) if name is not None else "the output"
+
+
 def simulate(
     sc: Scenario,
     cfg: FirmwareConfig | None,
     *,
     duration: float | None = None,
     substeps: int | None = None,
+    out: IO | None = None,
+    out_name: str = "--out",
+    trace_rows: int | None = None,
+    progress: bool = False,
+    size_option: str | None = None,
 ) -> SimResult:
     """Run a closed-loop scenario natively with its firmware configuration; return its rows.
 
@@ -521,18 +615,40 @@ def simulate(
         Override of the simulated time [s].
     substeps : int, optional
         Override of the integrator sub-steps per control period.
+    out : file, optional
+        Stream every row as CSV into this open file (:func:`tauctl.output.open_output`; its
+        ``fileno()`` is written by the native loop in chunks, so a run of any length needs
+        constant memory). The header (:func:`csv_header`) is written first. ``out_name`` names
+        it in error messages.
+    trace_rows : int, optional
+        Keep at most this many rows in memory (uniformly decimated: :attr:`SimResult.stride`);
+        None keeps every row, checked against the memory budget first.
+    progress : bool
+        A progress bar on standard error while the loop runs.
+    size_option : str, optional
+        The input named when the run is too long (default ``sim.duration``, or ``duration``
+        when overridden; the CLI says ``--duration``).
 
     Raises
     ------
     ScenarioError
         See :func:`build_job`.
+    BudgetError
+        When the run is longer than :data:`MAX_PERIODS`, or its rows do not fit the memory
+        budget (``trace_rows=None``) or the CSV the free disk space (:func:`check_size`).
+    OutputError
+        When writing ``out`` fails (the caller's transaction then leaves nothing behind).
     QuantizationError
         When a board-side conversion cannot be represented in the firmware formats.
     SimulationError
         When the library is missing or out of date, or rejects the job.
+    KeyboardInterrupt
+        Ctrl-C or SIGTERM (the native loop stops within one chunk of rows).
     """
     lib = load_library()
     job, fw = build_job(sc, cfg, duration=duration, substeps=substeps)
+    if trace_rows is not None and trace_rows < 2:
+        raise ScenarioError("trace_rows", "an integer >= 2 (or None: every row)", trace_rows)
     rate = float(sc.loop.rate)
     res = Result()
     n_rows = C.c_int64()
@@ -541,15 +657,9 @@ def simulate(
         raise SimulationError(
             f"the simulator rejected the {STAGES.get(res.stage, 'job')}: {ERRS.get(err, err)}"
         )
+    check_size(sc, duration=duration, trace_rows=trace_rows, out=out,
+               option=size_option or ("sim.duration" if duration is None else "duration"))
     ncol = res.n_cols
-    buf = np.zeros((max(1, n_rows.value), ncol), dtype=np.float64)
-    err = lib.tausim_run(
-        C.byref(job), buf.ctypes.data_as(C.POINTER(C.c_double)), n_rows.value, C.byref(res)
-    )
-    if err != 0:
-        raise SimulationError(
-            f"the simulator rejected the {STAGES.get(res.stage, 'job')}: {ERRS.get(err, err)}"
-        )
     pl = sc.plant
     nq = pl.n_coords
     cols = (
@@ -559,10 +669,42 @@ def simulate(
         + ("ref", "u_cmd", "u_applied", "status")
     )
     assert len(cols) == ncol, (cols, ncol)
+    cap = max(1, n_rows.value) if trace_rows is None else min(max(1, n_rows.value), trace_rows)
+    cap = max(cap, 2)
+    buf = np.zeros((cap, ncol), dtype=np.float64)
+    st = Stream()
+    st.fd = -1
+    st.chunk_rows = _CHUNK_ROWS
+    st.trace = buf.ctypes.data_as(C.POINTER(C.c_double))
+    st.trace_cap = cap
+    if out is not None:
+        try:
+            out.write(csv_header(pl.model, nq))
+            out.flush()
+            st.fd = out.fileno()
+        except (OutputError, BrokenPipeError):
+            raise
+        except OSError as exc:  # a plain file object (the output module raises OutputError)
+            raise OutputError(out_name, _out_name(out), f"cannot write: {exc}") from exc
+    err = _run_native(lib, job, st, res, n_rows.value, progress, sc.name)
+    if err != 0:
+        raise SimulationError(
+            f"the simulator rejected the {STAGES.get(res.stage, 'job')}: {ERRS.get(err, err)}"
+        )
+    if st.stopped == STOP_WRITE:
+        if st.os_errno == errno.EPIPE:  # the reader went away (| head): not an error of ours
+            raise BrokenPipeError(st.os_errno, os.strerror(st.os_errno))
+        raise OutputError(out_name, _out_name(out), f"cannot write: {os.strerror(st.os_errno)}")
+    if st.stopped == STOP_CANCEL:  # pragma: no cover - _run_native re-raises the interrupt
+        raise KeyboardInterrupt
     status = {RUN_OK: "ok", RUN_DIVERGED: "diverged", RUN_CTRL_FAULT: "controller_fault"}[
         res.run.status
     ]
-    data = buf[: res.run.n_rows].copy()
+    data = buf[: st.trace_rows]
+    if data.shape[0] < buf.shape[0] // 2:
+        data = data.copy()  # do not keep a mostly empty buffer alive
+    rows = int(st.rows_done)
+    last = np.array(st.last[:ncol]) if rows else None
     return SimResult(
         name=sc.name,
         columns=cols,
@@ -573,4 +715,47 @@ def simulate(
         cpu_s=res.cpu_s,
         rate=rate,
         firmware=fw,
+        rows=rows,
+        stride=int(st.trace_stride),
+        last=last,
+        u_cmd_max_abs=float(st.u_cmd_max_abs) if rows else None,
+        status_or=int(st.status_or),
+        units=column_units(pl.model, nq),
     )
+
+
+def _run_native(lib: C.CDLL, job: Job, st: Stream, res: Result, n_rows: int, progress: bool,
+                name: str) -> int:
+    """tausim_run_stream on a worker thread, so that Ctrl-C and SIGTERM reach the main thread
+    at once: they set the stream's cancel flag, the loop stops within one chunk of rows, and the
+    interrupt is re-raised here."""
+    from .progress import progress_bar
+
+    out: list[int] = []
+
+    def work() -> None:
+        out.append(lib.tausim_run_stream(C.byref(job), C.byref(st), C.byref(res)))
+
+    th = threading.Thread(target=work, name="tausim", daemon=True)
+    bar = progress_bar(n_rows, progress, f"sim {name}", unit="period")
+    done = 0
+    th.start()
+    try:
+        while th.is_alive():
+            th.join(0.1)
+            if bar is not None:
+                now = int(st.rows_done)
+                bar.update(now - done)
+                done = now
+    except BaseException:
+        st.cancel = 1
+        while th.is_alive():  # the loop writes into buffers of this frame: wait for it
+            try:
+                th.join()
+            except BaseException:  # a second Ctrl-C: the stop is already under way
+                continue
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    return out[0] if out else -1

@@ -1,9 +1,13 @@
 /* tausim.c — host entry points of the simulator library (see tausim.h). */
 #include "tausim.h"
 
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 static double clock_s(clockid_t id)
 {
@@ -40,7 +44,9 @@ int32_t tausim_shape(const tausim_job_t *job, tausim_result_t *res, int64_t *n_r
     return TAU_OK;
 }
 
-int32_t tausim_run(const tausim_job_t *job, double *rows, int64_t max_rows, tausim_result_t *res)
+/* Run job with its rows either stored (rows, max_rows) or handed to sink. */
+static int32_t run_job(const tausim_job_t *job, double *rows, int64_t max_rows, sim_row_fn sink,
+                       void *sink_ctx, tausim_result_t *res)
 {
     int64_t n_rows = 0;
     tau_err_t err = tausim_shape(job, res, &n_rows);
@@ -78,7 +84,11 @@ int32_t tausim_run(const tausim_job_t *job, double *rows, int64_t max_rows, taus
         return TAU_ERR_RANGE;
     }
     const double t0 = clock_s(CLOCK_MONOTONIC), c0 = clock_s(CLOCK_THREAD_CPUTIME_ID);
-    err = sim_run(pl, &job->run, ctrl, ctx, rows, max_rows, &res->run);
+    if (sink) {
+        err = sim_run_sink(pl, &job->run, ctrl, ctx, sink, sink_ctx, &res->run);
+    } else {
+        err = sim_run(pl, &job->run, ctrl, ctx, rows, max_rows, &res->run);
+    }
     res->wall_s = clock_s(CLOCK_MONOTONIC) - t0;
     res->cpu_s = clock_s(CLOCK_THREAD_CPUTIME_ID) - c0;
     if (fw) {
@@ -90,6 +100,218 @@ int32_t tausim_run(const tausim_job_t *job, double *rows, int64_t max_rows, taus
         res->err = err;
         res->stage = TAUSIM_STAGE_RUN;
     }
+    return err;
+}
+
+int32_t tausim_run(const tausim_job_t *job, double *rows, int64_t max_rows, tausim_result_t *res)
+{
+    return run_job(job, rows, max_rows, NULL, NULL, res);
+}
+
+/* ------------------------------------------------------------------ streamed runs */
+
+typedef struct {
+    uint32_t mask;
+    const char *name;
+} flag_t;
+
+#define SB(prefix, name) {prefix##name, #name}
+#define FB(name) {TAU_LOOP_FAULT_##name << TAUSIM_STATUS_FAULT_SHIFT, "FAULT_" #name}
+static const flag_t flags[] = {
+    SB(TAU_STATUS_, SAT_OUT), SB(TAU_STATUS_, SAT_ACC), SB(TAU_STATUS_, DELAY_FILL),
+    SB(TAU_STATUS_, SAT_INT), SB(TAU_LOOP_STATUS_, ENABLED), SB(TAU_LOOP_STATUS_, FAULT),
+    SB(TAU_LOOP_STATUS_, SWAPPED), SB(TAU_LOOP_STATUS_, SWAP_PENDING),
+    SB(TAU_LOOP_STATUS_, WDG_ARMED), SB(TAU_LOOP_STATUS_, SP_HELD),
+    SB(TAU_LOOP_STATUS_, VEL_PRIMING), FB(SENSOR), FB(POS_RANGE), FB(VEL_RANGE),
+    FB(ANALOG_RANGE), FB(SETPOINT), FB(WATCHDOG), FB(ESTOP), FB(CONFIG),
+};
+#undef SB
+#undef FB
+
+const char *tausim_status_flag(int32_t bit)
+{
+    if (bit < 0 || bit > 31) {
+        return NULL;
+    }
+    for (size_t i = 0; i < sizeof(flags) / sizeof(flags[0]); i++) {
+        if (flags[i].mask == (1u << bit)) {
+            return flags[i].name;
+        }
+    }
+    return NULL;
+}
+
+#define CSV_BUF 65536u  /* flushed when less than one row's worth (CSV_ROW_MAX) is left */
+#define CSV_ROW_MAX 2048u
+
+typedef struct {
+    tausim_stream_t *st;
+    double rate;
+    char *buf;
+    size_t len;
+    int64_t rows_in_buf;
+} stream_ctx_t;
+
+static int write_all(stream_ctx_t *c)
+{
+    size_t off = 0;
+    while (off < c->len) {
+        ssize_t n = write(c->st->fd, c->buf + off, c->len - off);
+        if (n < 0) {
+            if (errno == EINTR) {
+                continue;
+            }
+            c->st->os_errno = errno;
+            c->st->stopped = TAUSIM_STOP_WRITE;
+            return -1;
+        }
+        off += (size_t)n;
+    }
+    c->len = 0;
+    c->rows_in_buf = 0;
+    return 0;
+}
+
+/* The shortest of %.15g, %.16g, %.17g that reads back as v (%.17g always does). */
+static int put_exact(char *out, size_t room, double v)
+{
+    int n = 0;
+    for (int prec = 15; prec <= 17; prec++) {
+        n = snprintf(out, room, "%.*g", prec, v);
+        if (prec == 17 || strtod(out, NULL) == v) {
+            break;
+        }
+    }
+    return n;
+}
+
+static int put_num(char *out, size_t room, double v)
+{
+    if (isnan(v)) {
+        return snprintf(out, room, "nan");
+    }
+    if (isinf(v)) {
+        return snprintf(out, room, v > 0 ? "inf" : "-inf");
+    }
+    return snprintf(out, room, "%.17g", v);
+}
+
+static size_t put_flags(char *out, size_t room, uint32_t status)
+{
+    size_t n = 0;
+    for (int b = 0; b < 32; b++) {
+        if (!(status & (1u << b))) {
+            continue;
+        }
+        const char *name = tausim_status_flag(b);
+        char tmp[16];
+        if (!name) {
+            snprintf(tmp, sizeof(tmp), "bit%d", b);
+            name = tmp;
+        }
+        int w = snprintf(out + n, room - n, "%s%s", n ? "|" : "", name);
+        if (w < 0 || (size_t)w >= room - n) {
+            break;
+        }
+        n += (size_t)w;
+    }
+    return n;
+}
+
+static void trace_push(tausim_stream_t *st, int64_t k, const double *row, int ncol)
+{
+    const size_t bytes = sizeof(double) * (size_t)ncol;
+    if (k % st->trace_stride != 0) {
+        return;
+    }
+    if (st->trace_rows == st->trace_cap) { /* keep periods that are multiples of 2 * stride */
+        int64_t j = 0;
+        for (int64_t i = 0; i < st->trace_rows; i += 2, j++) {
+            memmove(st->trace + (size_t)j * (size_t)ncol, st->trace + (size_t)i * (size_t)ncol,
+                    bytes);
+        }
+        st->trace_rows = j;
+        st->trace_stride *= 2;
+        if (k % st->trace_stride != 0) {
+            return;
+        }
+    }
+    memcpy(st->trace + (size_t)st->trace_rows * (size_t)ncol, row, bytes);
+    st->trace_rows++;
+}
+
+static int stream_row(void *ctx, int64_t k, const double *row_in, int ncol)
+{
+    stream_ctx_t *c = ctx;
+    tausim_stream_t *st = c->st;
+    const double *row = row_in;
+    const double u = row[ncol - 3];
+    const uint32_t status = (uint32_t)row[ncol - 1];
+    if (isfinite(u) && fabs(u) > st->u_cmd_max_abs) {
+        st->u_cmd_max_abs = fabs(u);
+    }
+    st->status_or |= status;
+    memcpy(st->last, row, sizeof(double) * (size_t)ncol);
+    if (st->trace) {
+        trace_push(st, k, row, ncol);
+    }
+    st->rows_done = k + 1;
+    if (c->buf) {
+        char *p = c->buf + c->len;
+        size_t room = CSV_BUF - c->len;
+        int w = put_exact(p, room, (double)k / c->rate); /* row[0] = k Ts may be an ulp off */
+        for (int i = 1; i < ncol - 1; i++) {
+            p[w++] = ',';
+            w += put_num(p + w, room - (size_t)w, row[i]);
+        }
+        w += snprintf(p + w, room - (size_t)w, ",%u,", status);
+        w += (int)put_flags(p + w, room - (size_t)w, status);
+        p[w++] = '\n';
+        c->len += (size_t)w;
+        c->rows_in_buf++;
+        if ((CSV_BUF - c->len < CSV_ROW_MAX || c->rows_in_buf >= st->chunk_rows) &&
+            write_all(c) != 0) {
+            return 1;
+        }
+    }
+    if ((k + 1) % st->chunk_rows == 0 && st->cancel) {
+        st->stopped = TAUSIM_STOP_CANCEL;
+        return 1;
+    }
+    return 0;
+}
+
+int32_t tausim_run_stream(const tausim_job_t *job, tausim_stream_t *st, tausim_result_t *res)
+{
+    st->stopped = TAUSIM_STOP_NONE;
+    st->rows_done = 0;
+    st->trace_rows = 0;
+    st->trace_stride = 1;
+    st->os_errno = 0;
+    st->status_or = 0;
+    st->u_cmd_max_abs = 0.0;
+    memset(st->last, 0, sizeof(st->last));
+    if (st->chunk_rows < 1 || (st->trace && st->trace_cap < 2)) {
+        memset(res, 0, sizeof(*res));
+        res->err = TAU_ERR_RANGE;
+        res->stage = TAUSIM_STAGE_RUN;
+        return TAU_ERR_RANGE;
+    }
+    stream_ctx_t c = {st, job->run.rate_hz, NULL, 0, 0};
+    if (st->fd >= 0) {
+        c.buf = malloc(CSV_BUF);
+        if (!c.buf) {
+            memset(res, 0, sizeof(*res));
+            return TAU_ERR_CAPACITY;
+        }
+    }
+    int32_t err = run_job(job, NULL, 0, stream_row, &c, res);
+    if (err == TAU_OK && c.buf && c.len > 0 && st->stopped == TAUSIM_STOP_NONE) {
+        if (write_all(&c) != 0 && res->run.status == SIM_RUN_OK) {
+            res->run.status = SIM_RUN_STOPPED;
+        }
+    }
+    free(c.buf);
     return err;
 }
 
@@ -175,6 +397,11 @@ static const layout_t layout[] = {
     S(tausim_result_t), M(tausim_result_t, run), M(tausim_result_t, err),
     M(tausim_result_t, stage), M(tausim_result_t, n_states), M(tausim_result_t, n_coords),
     M(tausim_result_t, n_cols), M(tausim_result_t, wall_s), M(tausim_result_t, cpu_s),
+    S(tausim_stream_t), M(tausim_stream_t, fd), M(tausim_stream_t, chunk_rows),
+    M(tausim_stream_t, trace), M(tausim_stream_t, trace_cap), M(tausim_stream_t, cancel),
+    M(tausim_stream_t, stopped), M(tausim_stream_t, rows_done), M(tausim_stream_t, trace_rows),
+    M(tausim_stream_t, trace_stride), M(tausim_stream_t, os_errno),
+    M(tausim_stream_t, status_or), M(tausim_stream_t, u_cmd_max_abs), M(tausim_stream_t, last),
 };
 
 int32_t tausim_layout_count(void)

@@ -5,14 +5,16 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from tauctl import cli, native, scenario
+from tauctl import budget, cli, native, output, scenario
 from tauctl import simulate as S
-from tauctl.errors import ScenarioError, SimulationError
+from tauctl.errors import BudgetError, OutputError, ScenarioError, SimulationError
+from tauctl.quantize import quantize
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -130,14 +132,65 @@ def test_sim_cli_writes_csv_and_json(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["status"] == "ok" and summary["rows"] == 2000
     lines = out.read_text().splitlines()
-    assert lines[0].split(",") == list(summary["columns"])
-    assert lines[0].startswith("t,x1,x1_dot,x2,x2_dot,meas_x1,meas_x2,ref,u_cmd,u_applied,status")
+    head = lines[0].split(",")
+    units = summary["units"]
+    assert head == [f"{c} [{units[c]}]" if units[c] else c for c in summary["columns"]] + [
+        "status_flags"
+    ]
+    assert lines[0].startswith(
+        "t [s],x1 [m],x1_dot [m/s],x2 [m],x2_dot [m/s],meas_x1 [m],meas_x2 [m],ref [m],"
+        "u_cmd [N],u_applied [N],status,status_flags"
+    )
     assert len(lines) == 2001
-    row = np.array(lines[-1].split(","), dtype=float)
-    assert_allclose(row[0], 1.999, atol=1e-12)
-    assert int(lines[-1].split(",")[-1]) & (1 << 8)  # TAU_LOOP_STATUS_ENABLED
+    last = lines[-1].split(",")
+    assert last[0] == "1.999"  # t = k / rate printed exactly, not 1.9990000000000001
+    assert int(last[-2]) & (1 << 8)  # TAU_LOOP_STATUS_ENABLED
+    assert "ENABLED" in last[-1].split("|")
     assert summary["firmware"]["controller"] == "pd"
     assert summary["firmware"]["delays"]["tau"]["samples"] == 10
+
+
+def test_sim_csv_times_are_exact_and_values_round_trip(tmp_path):
+    # Every t is the shortest decimal of k / rate; every other value reads back bit-exactly
+    # (%.17g), so the CSV and the in-memory rows are the same numbers (the rows keep the
+    # runner's t_k = k * Ts, within an ulp of k / rate).
+    sc = scenario.loads(PD)
+    path = tmp_path / "run.csv"
+    with output.open_output(path, "--out") as fh:
+        r = S.simulate(sc, quantize(sc), out=fh)
+    lines = path.read_text().splitlines()[1:]
+    assert len(lines) == r.rows == r.data.shape[0] == 2000
+    for k, line in enumerate(lines):
+        f = line.split(",")
+        assert f[0] == repr(k / 1000.0).removesuffix(".0")  # Python's repr is the shortest
+        vals = np.array([float(x) for x in f[1:-1]])
+        assert np.array_equal(vals, r.data[k, 1:]), k
+        assert abs(float(f[0]) - r.data[k, 0]) <= 2e-16 * k  # the runner's k * Ts
+    assert all(line.split(",")[-1] == "|".join(
+        name for b, name in sorted(native.status_flags().items()) if int(r.data[k, -1]) >> b & 1
+    ) for k, line in enumerate(lines))
+
+
+def test_sim_bounded_trace_is_uniformly_decimated_and_keeps_the_summary(tmp_path):
+    sc = scenario.loads(PD)
+    cfg = quantize(sc)
+    full = S.simulate(sc, cfg)
+    small = S.simulate(sc, cfg, trace_rows=300)
+    assert full.rows == small.rows == 2000 and full.stride == 1
+    assert small.stride == 8 and small.data.shape[0] == 250  # 2000 / 8: every 8th period
+    assert np.array_equal(small.data, full.data[::8])
+    assert np.array_equal(small.last, full.data[-1])
+    sf, ss = full.summary(), small.summary()
+    assert sf["final"] == ss["final"] and sf["u_cmd_max_abs"] == ss["u_cmd_max_abs"]
+    assert sf["faults"] == ss["faults"] and ss["trace"] == {"rows": 250, "stride": 8}
+
+
+def test_sim_refuses_a_run_whose_rows_do_not_fit_the_budget():
+    sc = scenario.loads(PD)
+    with budget.limit("1M"), pytest.raises(BudgetError, match=r"^duration: expected the rows"):
+        S.simulate(sc, quantize(sc), duration=100.0)
+    with pytest.raises(BudgetError, match="at most 4294967296 periods"):
+        S.check_size(sc, duration=1e9, trace_rows=1000)
 
 
 def test_sim_cli_divergence_exits_1_and_writes_nothing(tmp_path, capsys):
@@ -188,17 +241,13 @@ def test_sim_noise_is_seeded_and_quantization_is_in_counts():
     assert np.all(q.col("meas_x1") <= q.col("x1") + 1e-15)  # floor: an incremental count
 
 
-def test_sim_write_csv_is_atomic(tmp_path, monkeypatch):
-    r = _run(scenario.loads(FREE), duration=0.01)
-    out = tmp_path / "x.csv"
-
-    def boom(*a, **k):
-        raise OSError("disk full")
-
-    monkeypatch.setattr(np, "savetxt", boom)
-    with pytest.raises(OSError):
-        S.write_csv(r, out)
-    assert list(tmp_path.iterdir()) == []
+def test_sim_stream_write_failure_names_the_output(tmp_path):
+    sc = scenario.loads(FREE)
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    with pytest.raises(OutputError, match="No space left"), \
+            output.open_output("/dev/full", "--out") as fh:
+        S.simulate(sc, None, out=fh)
 
 
 def test_sim_rejects_a_bare_dde():

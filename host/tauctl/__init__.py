@@ -23,7 +23,6 @@ Everything else is reached through its module (``tauctl.charts``, ``tauctl.hopf`
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 from .errors import (
     BudgetError,
@@ -76,7 +75,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     mod = _API.get(name)
     if mod is None:
         raise AttributeError(f"module 'tauctl' has no attribute {name!r}")

@@ -118,8 +118,11 @@ def _main(argv: list[str] | None, debug: bool) -> int:
             return EXIT_USAGE
         command = f"tauctl {args.command}"
         return int(args.func(args) or 0)
-    except SystemExit:
-        raise
+    except SystemExit as exc:  # argparse: --help, --version (0) and usage errors (2)
+        if exc.code is None or isinstance(exc.code, int):
+            return int(exc.code or 0)
+        _error(str(exc.code))
+        return EXIT_USAGE
     except TauctlError as exc:
         if debug:
             raise

@@ -291,16 +291,17 @@ class Transaction:
         if not parent.is_dir():
             what = "does not exist" if not parent.exists() else "is not a directory"
             raise OutputError(option, shown, f"the directory {os.fspath(parent)} {what}")
-        try:
-            os.mkdir(p, 0o777)  # the umask applies
-        except FileExistsError:
-            if not p.is_dir():
-                raise OutputError(option, shown, "exists and is not a directory") from None
-            return p
-        except OSError as exc:
-            raise OutputError(option, shown, f"cannot create the directory: {_strerror(exc)}") \
-                from exc
-        self._dirs.append(p)
+        with _deferred_signals(self._defer):  # no interrupt between create and register
+            try:
+                os.mkdir(p, 0o777)  # the umask applies
+            except FileExistsError:
+                if not p.is_dir():
+                    raise OutputError(option, shown, "exists and is not a directory") from None
+                return p
+            except OSError as exc:
+                raise OutputError(option, shown,
+                                  f"cannot create the directory: {_strerror(exc)}") from exc
+            self._dirs.append(p)
         return p
 
     def open(self, path: str | os.PathLike, option: str, *, binary: bool = False,
@@ -323,9 +324,10 @@ class Transaction:
                 raise OutputError(option, t.shown, f"cannot open: {_strerror(exc)}") from exc
             item.fh = _Guarded(raw, t, own=True)
         else:
-            fd, tmp = self._mkstemp(t)
-            item.tmp = Path(tmp)
-            self._items.append(item)  # from here on, abort() removes the temporary
+            with _deferred_signals(self._defer):  # no interrupt between create and register
+                fd, tmp = self._mkstemp(t)
+                item.tmp = Path(tmp)
+                self._items.append(item)  # from here on, abort() removes the temporary
             try:
                 raw = os.fdopen(fd, "wb" if binary else "w",
                                 **({} if binary else {"encoding": encoding, "newline": newline}))
@@ -348,10 +350,11 @@ class Transaction:
         if t.kind == "device":
             self._items.append(item)
             return t.real
-        fd, tmp = self._mkstemp(t, suffix=f".tmp{t.real.suffix}")
-        os.close(fd)
-        item.tmp = Path(tmp)
-        self._items.append(item)
+        with _deferred_signals(self._defer):
+            fd, tmp = self._mkstemp(t, suffix=f".tmp{t.real.suffix}")
+            os.close(fd)
+            item.tmp = Path(tmp)
+            self._items.append(item)
         return item.tmp
 
     def _mkstemp(self, t: _Target, suffix: str = ".tmp") -> tuple[int, str]:

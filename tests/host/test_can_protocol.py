@@ -289,8 +289,7 @@ def test_cli_rejects_inconsistent_commands(capsys, argv, msg):
 
 
 def test_cli_help_lists_the_dbc_parameters(capsys):
-    with pytest.raises(SystemExit):
-        cli(["can", "--help"])
+    assert cli(["can", "--help"]) == 0
     out = capsys.readouterr().out
     assert "pd_kp" in out and "fs_beta3" in out
 

@@ -9,9 +9,7 @@ from tauctl.errors import ScenarioError, TauctlError
 
 
 def test_version_prints_package_version(capsys):
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["--version"])
-    assert exc.value.code == 0
+    assert cli.main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("tauctl 0.")
 
 

@@ -25,9 +25,9 @@ import json
 import math
 import time
 
-from .. import can_link as C
-from ..errors import LinkError, ScenarioError
+from ..errors import LinkError
 from ..fixed import q31_to_double
+from . import _args as A
 
 __all__ = ["add_subparser", "Bridge"]
 
@@ -35,12 +35,13 @@ _STATUS_ENABLED = 1 << 8  # TAU_LOOP_STATUS_ENABLED (firmware/include/tau/tau_lo
 _STATUS_FAULT = 1 << 9  # TAU_LOOP_STATUS_FAULT
 
 
+_POSITIVE_1_2 = A.numbers(lo=0.0, lo_open=True, n=(1, 2))
+
+
 def _pair(text: str) -> tuple[float, float]:
-    vals = [float(x) for x in text.split(",")]
+    vals = _POSITIVE_1_2(text)
     if len(vals) == 1:
         vals = vals * 2
-    if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
-        raise argparse.ArgumentTypeError(f"expected one or two positive numbers, got {text!r}")
     return vals[0], vals[1]
 
 
@@ -51,24 +52,26 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--interface", default="socketcan", help="python-can interface (default "
                    "%(default)s)")
     p.add_argument("--channel", default="can0", help="CAN channel (default %(default)s)")
-    p.add_argument("--node", type=int, default=0, help="driver node 0..63 (default 0)")
-    p.add_argument("--bitrate", type=int, default=None, metavar="BIT/S",
+    p.add_argument("--node", type=A.integer(0, 63), default=0,
+                   help="driver node 0..63 (default 0)")
+    p.add_argument("--bitrate", type=A.integer(1, 10_000_000), default=None, metavar="BIT/S",
                      help="bus bit rate for interfaces that set it (pcan, kvaser, slcan, gs_usb, "
                      "...); on socketcan it is checked against the interface's (docs/can.md)")
-    p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: $LCM_DEFAULT_URL "
-                   "or liblcm's udpm default)")
-    p.add_argument("--lcm-channel", default=None, help="LCM channel (default TAU_TELEMETRY)")
-    p.add_argument("--rate", type=float, default=1000.0, help="driver loop rate [Hz] (default "
-                   "%(default)s)")
+    p.add_argument("--lcm-url", type=A.nonempty, default=None, help="LCM provider URL (default: "
+                   "$LCM_DEFAULT_URL or liblcm's udpm default)")
+    p.add_argument("--lcm-channel", type=A.nonempty, default=None,
+                   help="LCM channel (default TAU_TELEMETRY)")
+    p.add_argument("--rate", type=A.rate_hz, default=1000.0, help="driver loop rate [Hz] "
+                   "(default %(default)s)")
     p.add_argument("--pos-fs", type=_pair, default=(1.0, 1.0), metavar="P0[,P1]",
                    help="position full scales of encoders 0 and 1 [rad or m] (default 1)")
     p.add_argument("--vel-fs", type=_pair, default=(1.0, 1.0), metavar="V0[,V1]",
                    help="velocity full scales [rad/s or m/s] (default 1)")
-    p.add_argument("--u-fs", type=float, default=1.0, help="actuator full scale [N·m or N] "
+    p.add_argument("--u-fs", type=A.positive, default=1.0, help="actuator full scale [N·m or N] "
                    "(default 1)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=A.nonneg, default=None, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--count", type=int, default=None, metavar="N",
+    p.add_argument("--count", type=A.integer(1, 10**12), default=None, metavar="N",
                    help="stop after N telemetry messages are published")
     p.add_argument("--json", action="store_true", help="print the final counts as JSON")
     p.set_defaults(func=_run)
@@ -80,17 +83,19 @@ class Bridge:
     def __init__(self, node: int, publish, rate: float = 1000.0,
                  pos_fs: tuple[float, float] = (1.0, 1.0), vel_fs: tuple[float, float] = (1.0, 1.0),
                  u_fs: float = 1.0) -> None:
+        from .. import can_link as C
         from .. import lcm_types as T  # the generated bindings (built on demand)
 
         if not rate > 0:
             raise LinkError(f"--rate: expected a positive loop rate, got {rate!r}")
         self.T = T
+        self.C = C
         self.node = node
         self.publish = publish
         self.rate = rate
         self.pos_fs, self.vel_fs, self.u_fs = pos_fs, vel_fs, u_fs
         self.assembler = C.TelemetryAssembler(node)
-        self.heartbeat: C.Heartbeat | None = None
+        self.heartbeat = None  # the latest can_link.Heartbeat
         self.setpoint = math.nan
         self.published = 0
         self.heartbeats = 0
@@ -98,6 +103,7 @@ class Bridge:
         self._setpoint_id = C.frame_id(node, "Setpoint")
 
     def feed(self, msg) -> None:
+        C = self.C
         if (msg.arbitration_id == self._setpoint_id and not msg.is_extended_id and
                 len(msg.data) == 8):
             raw = C.database().get_message_by_name("Setpoint").decode(bytes(msg.data),
@@ -118,7 +124,8 @@ class Bridge:
             if s is not None:
                 self.publish(self.message(s))
 
-    def message(self, s: C.TelemetrySample):
+    def message(self, s):
+        """telemetry_t of one assembled can_link.TelemetrySample."""
         T = self.T
         m = T.telemetry_t()
         m.utime = int(round(s.tick * 1e6 / self.rate))
@@ -154,14 +161,11 @@ class Bridge:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from .. import can_link as C
     from .. import lcm_types as T
     from ..lcm_link import Link
 
     channel = args.lcm_channel or T.CHANNEL_TELEMETRY
-    if args.count is not None and args.count < 1:
-        raise ScenarioError("--count", "an integer >= 1", args.count)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
-        raise ScenarioError("--duration", "a finite number of seconds >= 0", args.duration)
     bus = C.open_bus(args.interface, args.channel, bitrate=args.bitrate)
     try:
         with Link(args.lcm_url) as link:

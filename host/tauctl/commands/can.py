@@ -21,30 +21,32 @@ import argparse
 import json
 import math
 
-from ..can_link import (
-    CONTROLLERS,
-    CanLink,
-    Heartbeat,
-    TelemetrySample,
-    param_names,
-)
 from ..errors import LinkError, ScenarioError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
 DEFAULT_WATCHDOG_MS = 100
 DEFAULT_STREAM_DIV = 10
+_PARAMS = "{dbc-parameters}"
+_CONTROLLERS = "{dbc-controllers}"
 
 
-def _param(text: str) -> tuple[str, float]:
-    name, sep, val = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    try:
-        v = float(val)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{name}: expected a number, got {val!r}") from exc
-    return name.strip(), v
+class _DbcHelp(argparse.RawDescriptionHelpFormatter):
+    """Fills the DBC's parameter and controller names into the help only when it is printed, so
+    that building the parser does not load the DBC (cantools)."""
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        text = super()._expand_help(action)
+        if _PARAMS in text or _CONTROLLERS in text:
+            from ..can_link import CONTROLLERS, param_names
+
+            text = text.replace(_PARAMS, ", ".join(param_names()))
+            text = text.replace(_CONTROLLERS, ", ".join(v.lower() for v in CONTROLLERS.values()))
+        return text
+
+
+_param = A.name_value()
 
 
 def _param_raw(text: str) -> tuple[str, int, int]:
@@ -58,11 +60,13 @@ def _param_raw(text: str) -> tuple[str, int, int]:
         raise argparse.ArgumentTypeError(f"{text!r}: mantissa and shift must be integers") from exc
 
 
-def _floats(text: str) -> list[float]:
+def _setpoint(text: str) -> list[float]:
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}") from exc
+        return A.numbers(lo=-1.0, hi=1.0, n=(1, 2))(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected POS or POS,VEL: one or two finite fractions of full scale in [-1, 1], "
+            f"got {text!r}") from None
 
 
 def add_subparser(subparsers) -> None:
@@ -70,45 +74,47 @@ def add_subparser(subparsers) -> None:
         "can",
         help="command a driver over CAN (gains, setpoint, enable, estop, clear), stream telemetry",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_DbcHelp,
     )
     bus = p.add_argument_group("bus")
     bus.add_argument("--interface", default="socketcan", help="python-can interface (default "
                      "%(default)s; also virtual, udp_multicast, ...)")
     bus.add_argument("--channel", default="can0", help="CAN channel (default %(default)s)")
-    bus.add_argument("--node", type=int, default=0, help="driver node 0..63 (default 0)")
-    bus.add_argument("--bitrate", type=int, default=None, metavar="BIT/S",
+    bus.add_argument("--node", type=A.integer(0, 63), default=0,
+                     help="driver node 0..63 (default 0)")
+    bus.add_argument("--bitrate", type=A.integer(1, 10_000_000), default=None, metavar="BIT/S",
                      help="bus bit rate for interfaces that set it (pcan, kvaser, slcan, gs_usb, "
                      "...); on socketcan it is checked against the interface's (docs/can.md)")
-    bus.add_argument("--timeout", type=float, default=1.0, metavar="S",
+    bus.add_argument("--timeout", type=A.number(0.0, 3600.0, lo_open=True), default=1.0,
+                     metavar="S",
                      help="wait for heartbeats and answers at most S s (default 1)")
     cmd = p.add_argument_group("commands")
     cmd.add_argument("--estop", action="store_true", help="send an emergency stop (alone)")
     cmd.add_argument("--clear", action="store_true", help="clear latched faults")
-    cmd.add_argument("--telemetry-div", type=int, default=None, metavar="N",
+    cmd.add_argument("--telemetry-div", type=A.integer(0, 65535), default=None, metavar="N",
                      help="telemetry every N loop periods (0 = off)")
-    cmd.add_argument("--watchdog-ms", type=int, default=None, metavar="MS",
+    cmd.add_argument("--watchdog-ms", type=A.integer(1, 60000), default=None, metavar="MS",
                      help=f"command watchdog timeout (1..60000, default {DEFAULT_WATCHDOG_MS})")
     cmd.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                      help="set a parameter (firmware value, quantized as tau_gain_from_double); "
-                     "repeatable; names: " + ", ".join(param_names()))
+                     "repeatable; names: " + _PARAMS)
     cmd.add_argument("--param-raw", type=_param_raw, action="append", default=[],
                      metavar="NAME=MANTISSA/SHIFT", help="set a parameter to mantissa * 2^-shift")
-    cmd.add_argument("--controller", choices=[v.lower() for v in CONTROLLERS.values()],
-                     default=None, help="controller to select")
+    cmd.add_argument("--controller", type=str.lower, default=None,
+                     help=f"controller to select: {_CONTROLLERS}")
     en = cmd.add_mutually_exclusive_group()
     en.add_argument("--enable", action="store_true", help="enable the output")
     en.add_argument("--disable", action="store_true", help="disable the output")
-    cmd.add_argument("--setpoint", type=_floats, default=None, metavar="POS[,VEL]",
+    cmd.add_argument("--setpoint", type=_setpoint, default=None, metavar="POS[,VEL]",
                      help="reference position and velocity (Q31 fractions of full scale)")
-    cmd.add_argument("--feed-forward", type=float, default=None, metavar="U",
+    cmd.add_argument("--feed-forward", type=A.number(-1.0, 1.0), default=None, metavar="U",
                      help="feed-forward command (fraction of the actuator full scale)")
     st = p.add_argument_group("telemetry")
-    st.add_argument("--stream", type=float, default=None, metavar="S",
+    st.add_argument("--stream", type=A.number(0.0, 86400.0), default=None, metavar="S",
                     help="stream telemetry for S seconds")
-    st.add_argument("--count", type=int, default=None, metavar="N",
+    st.add_argument("--count", type=A.integer(1, 10**12), default=None, metavar="N",
                     help="with --stream: stop after N telemetry samples")
-    st.add_argument("--keepalive-ms", type=float, default=20.0, metavar="MS",
+    st.add_argument("--keepalive-ms", type=A.number(0.0, 60000.0), default=20.0, metavar="MS",
                     help="re-send the setpoint/feed-forward (or the enable) this often while the "
                     "command runs (default 20; 0 = never, the watchdog then trips)")
     p.add_argument("query", nargs="?", choices=["version"], default=None,
@@ -117,7 +123,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
-def _hb_dict(hb: Heartbeat | None) -> dict | None:
+def _hb_dict(hb) -> dict | None:
     if hb is None:
         return None
     return {"node": hb.node, "state": hb.state, "controller": hb.controller.lower(),
@@ -125,12 +131,12 @@ def _hb_dict(hb: Heartbeat | None) -> dict | None:
             "rejects": hb.rejects, "tick": hb.tick}
 
 
-def _sample_dict(s: TelemetrySample) -> dict:
+def _sample_dict(s) -> dict:
     return {"tick": s.tick, "pos": list(s.pos), "vel": list(s.vel), "output": s.output,
             "output_q31": s.output_q31, "status": s.status}
 
 
-def _check_rejections(link: CanLink, timeout: float, every=None) -> None:
+def _check_rejections(link, timeout: float, every=None) -> None:
     """Wait until the driver has handled everything sent, and fail on any Error frame."""
     link.settle(timeout, every=every)
     rej = link.take_rejections()
@@ -139,13 +145,16 @@ def _check_rejections(link: CanLink, timeout: float, every=None) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..can_link import CONTROLLERS, CanLink
+
+    kinds = [v.lower() for v in CONTROLLERS.values()]
+    if args.controller is not None and args.controller not in kinds:
+        raise ScenarioError("--controller", f"one of {', '.join(kinds)}", args.controller)
     others = (args.clear or args.param or args.param_raw or args.controller or args.enable or
               args.disable or args.setpoint is not None or args.feed_forward is not None or
               args.telemetry_div is not None or args.watchdog_ms is not None)
     if args.estop and others:
         raise LinkError("--estop cannot be combined with other commands (only with --stream)")
-    if args.count is not None and (args.count < 1 or not args.stream):
-        raise ScenarioError("--count", "an integer >= 1 with --stream S", args.count)
     if args.setpoint is not None and not 1 <= len(args.setpoint) <= 2:
         raise LinkError("--setpoint: expected POS or POS,VEL")
     if (args.enable or args.disable) and args.controller is None:
@@ -155,6 +164,8 @@ def _run(args: argparse.Namespace) -> int:
     report: dict = {"node": args.node, "interface": args.interface, "channel": args.channel}
     say = (lambda *a: None) if args.json else print
 
+    if args.count is not None and not args.stream:
+        raise ScenarioError("--count", "an integer >= 1 with --stream S", args.count)
     with CanLink.open(args.interface, args.channel, args.node, bitrate=args.bitrate) as link:
         hb = link.wait_heartbeat(args.timeout)
         say(f"node {args.node}: {hb.state}, controller {hb.controller.lower()}, "

@@ -5,42 +5,33 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import ModelError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
-
-def _range(text: str, name: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(x) for x in text.split(":"))
-    except ValueError as exc:
-        raise ModelError(f"{name}: expected LO:HI, got {text!r}") from exc
-    if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
-        raise ModelError(f"{name}: expected finite LO < HI, got {text!r}")
-    return lo, hi
+GRID = A.integer(8, 2000)
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "chart", help="stability charts (D-subdivision, root count per region)"
     )
-    sub = p.add_subparsers(dest="chart_kind", metavar="KIND")
+    sub = p.add_subparsers(dest="chart_kind", metavar="KIND", required=True)
 
     pd = sub.add_parser(
         "pd",
         help="collocated PD on the two-mass arm, (kp, kd) plane (Szaksz-Stepan Eqs. 12-15)",
     )
-    pd.add_argument("--alpha", type=float, required=True, help="dimensionless delay tau sqrt(k/m2)")
-    pd.add_argument("--mu", type=float, default=1.0, help="mass ratio m2/m1")
-    pd.add_argument("--kp-range", default="-0.5:2", help="kp axis LO:HI")
-    pd.add_argument("--kd-range", default="-1:3", help="kd axis LO:HI")
+    pd.add_argument("--alpha", type=A.positive, required=True,
+                    help="dimensionless delay tau sqrt(k/m2) (> 0)")
+    pd.add_argument("--mu", type=A.positive, default=1.0, help="mass ratio m2/m1 (> 0)")
+    pd.add_argument("--kp-range", type=A.interval(), default="-0.5:2", help="kp axis LO:HI")
+    pd.add_argument("--kd-range", type=A.interval(), default="-1:3", help="kd axis LO:HI")
     pd.add_argument(
-        "--alpha-sweep", help="also tabulate kp_max(alpha) over LO:HI:N (Fig. 6a) into the folder"
+        "--alpha-sweep", type=A.sweep(lo=0.0, lo_open=True, max_n=10_000),
+        help="also tabulate kp_max(alpha) over LO:HI:N (Fig. 6a) into the folder",
     )
     _common(pd)
     pd.set_defaults(func=_run_pd)
@@ -49,8 +40,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         "pid-tdf",
         help="PID + time-delayed feedback on the LuGre stage, (T, K0) plane (Gupta Eqs. 22-25)",
     )
-    pt.add_argument("--zeta", type=float, default=0.2, help="damping ratio of the PD part")
-    pt.add_argument("--ki", type=float, default=0.1, help="dimensionless integral gain")
+    pt.add_argument("--zeta", type=A.nonneg, default=0.2, help="damping ratio of the PD part")
+    pt.add_argument("--ki", type=A.nonneg, default=0.1, help="dimensionless integral gain")
     for name, default, text in (
         ("sigma0", 110.0, "bristle stiffness"),
         ("sigma1", 1.37, "bristle damping"),
@@ -61,60 +52,53 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         ("v-rv", 0.1, "reference velocity"),
     ):
         pt.add_argument(
-            f"--{name}", type=float, default=default, help=f"{text} (Table 1: {default})"
+            f"--{name}", type=A.nonneg, default=default, help=f"{text} (Table 1: {default})"
         )
-    pt.add_argument("--T-range", default="0:14", help="delay axis LO:HI")
-    pt.add_argument("--K0-range", default="0:1.5", help="delay gain axis LO:HI")
-    pt.add_argument("--K0", type=float, default=0.5, help="list the Hopf points at this K0")
+    pt.add_argument("--T-range", type=A.interval(lo=0.0), default="0:14",
+                    help="delay axis LO:HI (LO >= 0)")
+    pt.add_argument("--K0-range", type=A.interval(), default="0:1.5",
+                    help="delay gain axis LO:HI")
+    pt.add_argument("--K0", type=A.finite, default=0.5, help="list the Hopf points at this K0")
     _common(pt)
     pt.set_defaults(func=_run_pid_tdf)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--grid", type=int, default=161, help="grid points per axis")
-    p.add_argument("--out", required=True, help="output folder for PNG + CSV")
+    p.add_argument("--grid", type=GRID, default=161, help="grid points per axis (8..2000)")
+    p.add_argument("--out", type=A.output, required=True,
+                   help="output folder for PNG + CSV (created if missing; its parent must exist)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def _grid(args: argparse.Namespace) -> int:
-    if args.grid < 8 or args.grid > 2000:
-        raise ModelError(f"--grid: expected 8..2000 points per axis, got {args.grid}")
-    return args.grid
-
-
 def _run_pd(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..charts import pd_alpha_cr1, pd_chart, pd_kp_max, write_chart
+    from ..output import Transaction, output_dir
     from ..progress import progress_bar
 
-    n = _grid(args)
+    output_dir(args.out, "--out")  # refuse a bad folder before the work, not after
     km = pd_kp_max(args.alpha, args.mu)
     ch = pd_chart(
         args.alpha,
         args.mu,
-        _range(args.kp_range, "--kp-range"),
-        _range(args.kd_range, "--kd-range"),
-        n=n,
+        args.kp_range,
+        args.kd_range,
+        n=args.grid,
         progress=not args.json,
         kp_max=km if km is not None else False,
     )
-    paths = write_chart(ch, args.out)
     out = {
         **ch.summary(),
-        "files": paths,
         "alpha_cr1": pd_alpha_cr1(args.mu),
         "kp_max": km.to_dict() if km else None,
     }
+    rows = []
     if args.alpha_sweep:
-        try:
-            lo, hi, cnt = args.alpha_sweep.split(":")
-            alphas = np.linspace(float(lo), float(hi), int(cnt))
-        except ValueError as exc:
-            raise ModelError(f"--alpha-sweep: expected LO:HI:N, got {args.alpha_sweep!r}") from exc
-        if np.any(alphas <= 0):
-            raise ModelError("--alpha-sweep: alpha must be > 0")
+        lo, hi, cnt = args.alpha_sweep
+        alphas = np.linspace(lo, hi, cnt)
         bar = progress_bar(alphas.size, not args.json, "kp_max(alpha)")
-        rows = []
         for a in alphas:
             k = pd_kp_max(float(a), args.mu)
             rows.append({"alpha": float(a), **(k.to_dict() if k else {"kp_max": None})})
@@ -122,46 +106,55 @@ def _run_pd(args: argparse.Namespace) -> int:
                 bar.update(1)
         if bar:
             bar.close()
-        path = Path(args.out) / f"pd_kp_max_mu{args.mu:g}.csv"
-        with open(path, "w", newline="") as fh:
+    paths = write_chart(ch, args.out)  # the chart's CSVs and PNG: together or not at all
+    if rows:
+        with Transaction() as tx:  # the sweep's CSV and PNG: together or not at all
+            path = Path(args.out) / f"pd_kp_max_mu{args.mu:g}.csv"
+            fh = tx.open(path, "--out", newline="")
             w = csv.writer(fh)
             w.writerow(["alpha", "kp_max", "kd", "omega", "corner"])
             for r in rows:
                 w.writerow(
                     [r["alpha"], r.get("kp_max"), r.get("kd"), r.get("omega"), r.get("corner")]
                 )
-        out["kp_max_sweep"] = {"csv": str(path), "rows": rows}
-        out["files"]["kp_max_png"] = _plot_kp_max(
-            rows, Path(args.out) / f"pd_kp_max_mu{args.mu:g}.png"
-        )
+            out["kp_max_sweep"] = {"csv": str(path), "rows": rows}
+            png = Path(args.out) / f"pd_kp_max_mu{args.mu:g}.png"
+            paths["kp_max_png"] = _plot_kp_max(rows, png, tx)
+    out["files"] = paths
     _print(out, args.json)
     return 0
 
 
-def _plot_kp_max(rows: list[dict], path: Path) -> str:
+def _plot_kp_max(rows: list[dict], path: Path, tx) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     a = np.array([r["alpha"] for r in rows])
     k = np.array([r["kp_max"] if r["kp_max"] is not None else np.nan for r in rows], dtype=float)
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    ax.plot(a, k, "-", lw=1.2)
-    ax.fill_between(a, 0, np.nan_to_num(k), where=np.isfinite(k), alpha=0.3, color="#9fd89f")
-    ax.set_xlabel("alpha")
-    ax.set_ylabel("kp_max")
-    ax.set_title("largest stabilizing kp (stabilizable alpha shaded)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        ax.plot(a, k, "-", lw=1.2)
+        ax.fill_between(a, 0, np.nan_to_num(k), where=np.isfinite(k), alpha=0.3,
+                        color="#9fd89f")
+        ax.set_xlabel("alpha")
+        ax.set_ylabel("kp_max")
+        ax.set_title("largest stabilizing kp (stabilizable alpha shaded)", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(tx.open(path, "--out", binary=True), format="png")
+    finally:
+        plt.close(fig)
     return str(path)
 
 
 def _run_pid_tdf(args: argparse.Namespace) -> int:
     from ..charts import PidTdfPlant, pid_tdf_chart, pid_tdf_hopf, pid_tdf_omega1, write_chart
+    from ..output import output_dir
 
-    n = _grid(args)
+    output_dir(args.out, "--out")
+    n = args.grid
     plant = PidTdfPlant(
         zeta=args.zeta,
         ki=args.ki,
@@ -173,13 +166,13 @@ def _run_pid_tdf(args: argparse.Namespace) -> int:
         a=args.a,
         v_rv=args.v_rv,
     )
-    T_range = _range(args.T_range, "--T-range")
+    T_range = args.T_range
     hopf = pid_tdf_hopf(args.K0, plant, T_max=T_range[1])
     marks = {f"Hopf n={h.n}": (h.T, args.K0) for h in hopf[:4]}
     ch = pid_tdf_chart(
         plant,
         T_range,
-        _range(args.K0_range, "--K0-range"),
+        args.K0_range,
         n=n,
         progress=not args.json,
         marks=marks,

@@ -6,9 +6,8 @@ import argparse
 import json
 import math
 
-import numpy as np
-
 from ..errors import ModelError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
@@ -24,22 +23,27 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     g = p.add_argument_group("dimensionless (Eqs. 5-6)")
-    g.add_argument("--alpha", type=float, help="tau sqrt(k/m2)")
-    g.add_argument("--mu", type=float, help="m2/m1")
-    g.add_argument("--kd", type=float, help="Kd tau/m1")
-    g.add_argument("--q", type=float, help="Q tau^2/m1")
+    g.add_argument("--alpha", type=A.positive, help="tau sqrt(k/m2) (> 0)")
+    g.add_argument("--mu", type=A.positive, help="m2/m1 (> 0)")
+    g.add_argument("--kd", type=A.finite, help="Kd tau/m1")
+    g.add_argument("--q", type=A.positive, help="Q tau^2/m1 (> 0)")
     ph = p.add_argument_group("physical")
-    ph.add_argument("--m1", type=float, help="actuated mass [kg]")
-    ph.add_argument("--m2", type=float, help="end mass [kg]")
-    ph.add_argument("--stiffness", type=float, help="spring k [N/m]")
-    ph.add_argument("--tau", type=float, help="delay [s]")
-    ph.add_argument("--Kd", type=float, help="derivative gain [N s/m]")
-    ph.add_argument("--Q", type=float, help="force saturation [N]")
-    p.add_argument("--kp", type=float, help="gain at which to evaluate the amplitude (kp or Kp)")
+    ph.add_argument("--m1", type=A.number(0, lo_open=True, unit="kg"), help="actuated mass [kg]")
+    ph.add_argument("--m2", type=A.number(0, lo_open=True, unit="kg"), help="end mass [kg]")
+    ph.add_argument("--stiffness", type=A.number(0, lo_open=True, unit="N/m"),
+                    help="spring k [N/m]")
+    ph.add_argument("--tau", type=A.seconds, help="delay [s]")
+    ph.add_argument("--Kd", type=A.number(unit="N s/m"), help="derivative gain [N s/m]")
+    ph.add_argument("--Q", type=A.number(0, lo_open=True, unit="N"), help="force saturation [N]")
+    p.add_argument("--kp", type=A.positive,
+                   help="gain at which to evaluate the amplitude (kp or Kp, > 0)")
     p.add_argument(
-        "--kp-ratio", type=float, default=1.01, help="... or as a ratio to the critical gain"
+        "--kp-ratio", type=A.positive, default=1.01,
+        help="... or as a ratio to the critical gain (> 0)",
     )
-    p.add_argument("--sweep", help="ratio sweep LO:HI:N of the amplitude curve (e.g. 1:1.1:11)")
+    p.add_argument("--sweep", type=A.sweep(lo=0.0, lo_open=True),
+                   help="ratio sweep LO:HI:N of the amplitude curve (e.g. 1:1.1:11; LO > 0, "
+                   f"N <= {A.MAX_SWEEP})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_run)
 
@@ -66,17 +70,17 @@ def _run(args: argparse.Namespace) -> int:
     kp_cr = h.kp_cr * scale
     kp = args.kp if args.kp is not None else args.kp_ratio * kp_cr
     if not math.isfinite(kp):
-        raise ModelError(f"--kp: expected a finite gain, got {kp!r}")
+        opt = "--kp" if args.kp is not None else "--kp-ratio"
+        raise ModelError(f"{opt}: expected a finite gain, got {kp!r}")
     A1, A2 = pd_hopf_amplitude(h, kp / scale)
     out = {"hopf": h.to_dict(), "kp": kp, "A1": float(A1), "A2": float(A2)}
     if hp is not None:
         out["physical"] = {k: v for k, v in hp.items() if k != "dimensionless"}
     if args.sweep:
-        try:
-            lo, hi, n = args.sweep.split(":")
-            ratios = np.linspace(float(lo), float(hi), int(n))
-        except ValueError as exc:
-            raise ModelError(f"--sweep: expected LO:HI:N, got {args.sweep!r}") from exc
+        import numpy as np
+
+        lo, hi, n = args.sweep
+        ratios = np.linspace(lo, hi, n)
         a1, a2 = pd_hopf_amplitude(h, ratios * h.kp_cr)
         out["sweep"] = [
             {"ratio": float(r), "kp": float(r * kp_cr), "A1": float(x), "A2": float(y)}

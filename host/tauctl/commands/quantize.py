@@ -4,24 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-from pathlib import Path
 
-from ..errors import ModelError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
-
-def _floats(text: str | None, name: str) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError as exc:
-        raise ModelError(f"{name}: expected comma-separated numbers, got {text!r}") from exc
-    if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
-        raise ModelError(f"{name}: expected positive finite numbers, got {text!r}")
-    return vals
+_RANGES = A.numbers(lo=0.0, lo_open=True)
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -37,41 +25,46 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scenario", help="scenario TOML")
     p.add_argument(
-        "--pos-range", help="largest |position| per coordinate [rad or m], comma-separated"
+        "--pos-range", type=_RANGES,
+        help="largest |position| per coordinate [rad or m], comma-separated",
     )
-    p.add_argument("--vel-range", help="largest |velocity| per coordinate [rad/s or m/s]")
-    p.add_argument("--u-fs", type=float, help="actuator full scale [N, N m or V]")
-    p.add_argument("--z-scales", help="fblin scales P,W,Z3,Z4,Z5 (default 8,64,16384,262144,2^25)")
+    p.add_argument("--vel-range", type=_RANGES,
+                   help="largest |velocity| per coordinate [rad/s or m/s]")
+    p.add_argument("--u-fs", type=A.positive, help="actuator full scale [N, N m or V]")
+    p.add_argument("--z-scales", type=A.numbers(lo=0.0, lo_open=True, n=5),
+                   help="fblin scales P,W,Z3,Z4,Z5 (default 8,64,16384,262144,2^25)")
     p.add_argument("--rounding", choices=("round", "ceil"), default="round", help="integer delays")
     p.add_argument("--no-spectrum", action="store_true", help="skip the spectrum shift")
-    p.add_argument("--out", help="write the JSON config here")
-    p.add_argument("--header", help="write the C header here")
+    p.add_argument("--out", type=A.output, help="write the JSON config here (- for stdout)")
+    p.add_argument("--header", type=A.output, help="write the C header here (- for stdout)")
     p.add_argument("--json", action="store_true", help="print the JSON config")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from ..cheader import c_header
+    from ..output import Transaction, check_output, is_stdout
     from ..quantize import Ranges, quantize
     from ..scenario import load
     from ..sensitivity import spectrum_shift
 
+    for opt, path in (("--out", args.out), ("--header", args.header)):
+        if path is not None:
+            check_output(path, opt, stdout=True)
     sc = load(args.scenario)
-    ranges = Ranges(
-        pos=_floats(args.pos_range, "--pos-range"),
-        vel=_floats(args.vel_range, "--vel-range"),
-        u_fs=args.u_fs,
-        z=_floats(args.z_scales, "--z-scales"),
-    )
+    ranges = Ranges(pos=args.pos_range, vel=args.vel_range, u_fs=args.u_fs, z=args.z_scales)
     cfg = quantize(sc, ranges, rounding=args.rounding)
     doc = cfg.to_dict()
     sp = {} if args.no_spectrum else spectrum_shift(sc, cfg)
     doc["spectrum"] = sp
     text = json.dumps(doc, indent=2)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    if args.header:
-        Path(args.header).write_text(c_header(cfg))
+    with Transaction() as tx:  # the config and its header appear together
+        if args.out:
+            tx.open(args.out, "--out", stdout=True).write(text + "\n")
+        if args.header:
+            tx.open(args.header, "--header", stdout=True).write(c_header(cfg))
+    if is_stdout(args.out) or is_stdout(args.header):
+        return 0
     if args.json:
         print(text)
         return 0

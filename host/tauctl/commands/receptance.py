@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
 from ..errors import ModelError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
@@ -27,42 +26,59 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "scenario", nargs="?", help="scenario TOML (plant; delays from a receptance controller)"
     )
-    p.add_argument("--frf", help="measured H(jw)B as CSV")
-    p.add_argument("--order", type=int, help="FRF fit order (2N for N coordinates)")
+    p.add_argument("--frf", type=A.nonempty, help="measured H(jw)B as CSV")
+    p.add_argument("--order", type=A.integer(1, 200),
+                   help="FRF fit order (2N for N coordinates)")
     for m in ("M", "C", "K", "B"):
         p.add_argument(f"--{m}", help=f"{m} as JSON (e.g. [[1,0],[0,1]])")
     p.add_argument(
         "--poles", required=True, help="poles to assign, comma-separated (e.g. -5+38.177j)"
     )
-    p.add_argument("--tau-f", type=float, help="velocity-path delay [s] (total loop delay)")
-    p.add_argument("--tau-g", type=float, help="position-path delay [s] (total loop delay)")
-    p.add_argument("--ms", type=float, default=2.0, help="target sensitivity peak Ms (> 1)")
+    p.add_argument("--tau-f", type=A.number(0.0, unit="s"),
+                   help="velocity-path delay [s] (total loop delay)")
+    p.add_argument("--tau-g", type=A.number(0.0, unit="s"),
+                   help="position-path delay [s] (total loop delay)")
+    p.add_argument("--ms", type=A.number(1.0, lo_open=True), default=2.0,
+                   help="target sensitivity peak Ms (> 1)")
     p.add_argument("--no-robust", action="store_true", help="only the Eq. (8) placement (k0)")
     p.add_argument(
         "--dominant", action="store_true", help="also require the assigned poles to dominate"
     )
-    p.add_argument("--dominance-margin", type=float, default=0.0, help="with --dominant [1/s]")
+    p.add_argument("--dominance-margin", type=A.nonneg, default=0.0,
+                   help="with --dominant [1/s]")
     p.add_argument(
         "--no-strict", action="store_true", help="Eq. (12) literally (no min|1+L| >= 1/Ms)"
     )
-    p.add_argument("--bound", type=float, help="search box half-width for kr")
-    p.add_argument("--seed", type=int, default=1, help="optimizer seed")
-    p.add_argument("--maxiter", type=int, default=100, help="differential evolution generations")
+    p.add_argument("--bound", type=A.positive, help="search box half-width for kr")
+    p.add_argument("--seed", type=A.integer(0, 2**32 - 1), default=1, help="optimizer seed")
+    p.add_argument("--maxiter", type=A.integer(1, 100_000), default=100,
+                   help="differential evolution generations")
     p.add_argument(
-        "--popsize", type=int, default=15, help="differential evolution population factor"
+        "--popsize", type=A.integer(1, 1000), default=15,
+        help="differential evolution population factor",
     )
     p.add_argument(
-        "--margin", type=float, default=10.0, help="spectrum listed down to min Re(poles) - margin"
+        "--margin", type=A.positive, default=10.0,
+        help="spectrum listed down to min Re(poles) - margin",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_run)
 
 
+#: Largest plant given as matrices (the receptance fit and the Nyquist grid grow with n^2).
+MAX_MATRIX_N = 64
+
+
 def _matrix(text: str, name: str):
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"--{name}: expected JSON, got {text!r} ({exc.msg})") from exc
+        val = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        msg = exc.msg if isinstance(exc, json.JSONDecodeError) else "nested too deeply"
+        raise ModelError(f"--{name}: expected JSON, got {text[:80]!r} ({msg})") from None
+    n = len(val) if isinstance(val, list) else 0
+    if n > MAX_MATRIX_N:
+        raise ModelError(f"--{name}: expected at most {MAX_MATRIX_N} rows (coordinates), got {n}")
+    return val
 
 
 def _source(args: argparse.Namespace):
@@ -105,6 +121,8 @@ def _roots_text(chk: dict) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..receptance import place_poles, robust_design, spectrum_check
 
     rec, label, tau_f, tau_g = _source(args)

@@ -6,8 +6,7 @@ import argparse
 import json
 import sys
 
-from ..lcm_link import stop_on_sigterm
-from ..record import record
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
@@ -21,13 +20,14 @@ def add_subparser(subparsers) -> None:
         "`channel NAME` when a channel's first message is in the log. "
         "The log appears under its name when the recording ends (Ctrl-C, SIGTERM, --duration).",
     )
-    p.add_argument("--out", required=True, metavar="LOG", help="log file to write")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--out", type=A.output, required=True, metavar="LOG",
+                   help="log file to write")
+    p.add_argument("--duration", type=A.nonneg, default=None, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--channels", default=".*", metavar="REGEX",
+    p.add_argument("--channels", type=A.regex, default=".*", metavar="REGEX",
                    help="channels to record (regex, default all)")
-    p.add_argument("--url", default=None, help="LCM provider URL")
-    p.add_argument("--mcap", default=None, metavar="OUT.mcap",
+    p.add_argument("--url", type=A.nonempty, default=None, help="LCM provider URL")
+    p.add_argument("--mcap", type=A.output, default=None, metavar="OUT.mcap",
                    help="also write the recording as MCAP when it ends (as tauctl export does)")
     p.add_argument("--force", action="store_true", help="overwrite an existing log")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -46,10 +46,16 @@ def _channel(name: str) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    if args.mcap is not None:
-        from ..mcap_export import check_output
+    from ..lcm_link import stop_on_sigterm
+    from ..output import check_output
+    from ..record import record
 
-        check_output(args.mcap, args.force)  # before recording, not after
+    check_output(args.out, "--out", overwrite=args.force,
+                 exists_hint=" (use --force to overwrite)")
+    if args.mcap is not None:
+        from ..mcap_export import check_output as check_mcap
+
+        check_mcap(args.mcap, args.force)  # before recording, not after
     with stop_on_sigterm():
         st = record(args.out, url=args.url, duration=args.duration, channels=args.channels,
                     overwrite=args.force, on_ready=_ready, on_channel=_channel)

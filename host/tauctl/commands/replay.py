@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 
-from .. import lcm_types as T
-from ..record import identify_log, read_log
+from . import _args as A
 
 __all__ = ["add_subparser"]
+
+CHANNEL_TELEMETRY = "TAU_TELEMETRY"  # tauctl.lcm_types.CHANNEL_TELEMETRY, without importing lcm
 
 
 def add_subparser(subparsers) -> None:
@@ -19,24 +20,28 @@ def add_subparser(subparsers) -> None:
         "of the response after the last setpoint step.",
     )
     p.add_argument("log", metavar="LOG")
-    p.add_argument("--channel", default=T.CHANNEL_TELEMETRY)
+    p.add_argument("--channel", type=A.nonempty, default=CHANNEL_TELEMETRY)
     p.add_argument("--field", default="measured[0]",
                    help="the response to identify (default %(default)s)")
-    p.add_argument("--order", type=int, default=None,
+    p.add_argument("--order", type=A.integer(1, 200), default=None,
                    help="modes to fit: 2 per oscillatory pair, 1 per real root (default: at the "
                    "largest drop of the pencil's singular values)")
-    p.add_argument("--band", type=float, default=0.02, help="settling band (default 0.02)")
-    p.add_argument("--t-start", type=float, default=None, metavar="S",
+    p.add_argument("--band", type=A.number(0.0, 1.0, lo_open=True, hi_open=True), default=0.02,
+                   help="settling band, a fraction of the step in (0, 1) (default 0.02)")
+    p.add_argument("--t-start", type=A.nonneg, default=None, metavar="S",
                    help="start of the identified window (default: the last setpoint step)")
-    p.add_argument("--skip", type=float, default=None, metavar="S",
+    p.add_argument("--skip", type=A.nonneg, default=None, metavar="S",
                    help="fit from S seconds after the step (default 3x the longest delay)")
-    p.add_argument("--stride", type=int, default=None,
+    p.add_argument("--stride", type=A.integer(1, 10**9), default=None,
                    help="decimate before fitting (default: to at most 1500 samples)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..record import identify_log, read_log
+
+    A.input_file("LOG", args.log)
     data = read_log(args.log, args.channel)
     res = identify_log(data, args.field, order=args.order, band=args.band,
                        t_start=args.t_start, skip=args.skip, stride=args.stride)

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from . import _args as A
+
 __all__ = ["add_subparser"]
 
 
@@ -18,18 +20,18 @@ def add_subparser(subparsers) -> None:
         "Watch it with `tauctl monitor`, record it with `tauctl record` or lcm-logger.",
     )
     p.add_argument("scenario", metavar="SCENARIO")
-    p.add_argument("--speed", type=float, default=1.0, metavar="K",
+    p.add_argument("--speed", type=A.number(0.0, 1e9), default=1.0, metavar="K",
                    help="simulated seconds per wall second (default 1 = real time; 0 = as fast "
                    "as possible)")
-    p.add_argument("--decimation", type=int, default=None, metavar="N",
+    p.add_argument("--decimation", type=A.integer(1, 10**9), default=None, metavar="N",
                    help="publish every N control periods (default: about 1 kHz of simulated "
                    "time, i.e. rate / 1000)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=A.nonneg, default=None, metavar="S",
                    help="simulated seconds (default: the scenario's sim.duration; 0 = until "
                    "Ctrl-C)")
-    p.add_argument("--url", default=None, help="LCM provider URL (default: $LCM_DEFAULT_URL or "
-                   "liblcm's udpm default)")
-    p.add_argument("--delay-headroom", type=int, default=64, metavar="N",
+    p.add_argument("--url", type=A.nonempty, default=None, help="LCM provider URL (default: "
+                   "$LCM_DEFAULT_URL or liblcm's udpm default)")
+    p.add_argument("--delay-headroom", type=A.integer(0, 65535), default=64, metavar="N",
                    help="delay lines hold at least N periods (and 4x the scenario's delays) so "
                    "that delays can be raised live (default 64)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
-from ..errors import ScenarioError
+from . import _args as A
 
 __all__ = ["add_subparser", "run"]
 
@@ -29,7 +28,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument(
         "--min-re",
-        type=float,
+        type=A.finite,
         default=None,
         metavar="X",
         help="report every root with Re s >= X [1/s] (default: the rightmost --count roots)",
@@ -42,7 +41,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--count",
-        type=int,
+        type=A.integer(1, 100_000),
         default=None,
         metavar="N",
         help="at most the N rightmost roots, counted with multiplicity (default 10 when "
@@ -68,10 +67,6 @@ def run(args: argparse.Namespace) -> int:
     from ..scenario import load
     from ..spectrum import rightmost_roots
 
-    if args.count is not None and args.count < 1:
-        raise ScenarioError("--count", "an integer >= 1", args.count)
-    if args.min_re is not None and not math.isfinite(args.min_re):
-        raise ScenarioError("--min-re", "a finite number", args.min_re)
     from ..budget import limit, parse_size
 
     cap = None if args.memory_budget is None else parse_size(args.memory_budget, "--memory-budget")

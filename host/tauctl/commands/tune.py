@@ -4,26 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 from ..errors import ModelError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
-
-def _floats(text: str, name: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
-    except ValueError as exc:
-        raise ModelError(f"{name}: expected comma-separated numbers, got {text!r}") from exc
-    if not vals or not all(math.isfinite(v) for v in vals):
-        raise ModelError(f"{name}: expected finite comma-separated numbers, got {text!r}")
-    return vals
+_FLOATS = A.numbers()
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("tune", help="controller tuning (PR: maximal decay rate)")
-    sub = p.add_subparsers(dest="tune_kind", metavar="KIND")
+    sub = p.add_subparsers(dest="tune_kind", metavar="KIND", required=True)
     pr = sub.add_parser(
         "pr",
         help="proportional-retarded tuning (Ochoa-Ortega 2019, Propositions 1-2)",
@@ -34,24 +26,32 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
             "given directly (--p, --q). Also the sigma-stability boundaries in (tau, kr)."
         ),
     )
-    pr.add_argument("--kp", type=float, help="proportional gain kp")
-    pr.add_argument("--alpha1", type=float, help="gain on e3 (Eq. 42)")
-    pr.add_argument("--alpha2", type=float, help="gain on e4 (Eq. 42)")
+    pr.add_argument("--kp", type=A.finite, help="proportional gain kp")
+    pr.add_argument("--alpha1", type=A.finite, help="gain on e3 (Eq. 42)")
+    pr.add_argument("--alpha2", type=A.finite, help="gain on e4 (Eq. 42)")
     pr.add_argument(
-        "--alpha",
+        "--alpha", type=_FLOATS,
         help="comma-separated alpha_1..alpha_{n-2} for a chain of n integrators (Eq. 4); "
         "overrides --alpha1/--alpha2",
     )
-    pr.add_argument("--p", help="p(s) coefficients, highest power first (general form)")
-    pr.add_argument("--q", help="q(s) coefficients, highest power first (general form)")
-    pr.add_argument("--sigma", default="2,6,12", help="decay rates for the boundaries [1/s]")
-    pr.add_argument("--kr", type=float, help="kr at which to list boundary delays (default kr*)")
-    pr.add_argument("--tau-max", type=float, help="largest delay considered [s] (default 5 tau*)")
+    pr.add_argument("--p", type=_FLOATS,
+                    help="p(s) coefficients, highest power first (general form)")
+    pr.add_argument("--q", type=_FLOATS,
+                    help="q(s) coefficients, highest power first (general form)")
+    pr.add_argument("--sigma", type=A.numbers(lo=0.0), default="2,6,12",
+                    help="decay rates for the boundaries [1/s] (>= 0)")
+    pr.add_argument("--kr", type=A.finite, help="kr at which to list boundary delays "
+                    "(default kr*)")
+    pr.add_argument("--tau-max", type=A.seconds,
+                    help="largest delay considered [s] (default 5 tau*)")
     pr.add_argument(
-        "--count", type=int, default=5, help="rightmost roots to list (spectrum engine)"
+        "--count", type=A.integer(0, 10_000), default=5,
+        help="rightmost roots to list (spectrum engine)",
     )
-    pr.add_argument("--out", help="write a (tau, kr) chart per sigma (PNG + CSV) into this folder")
-    pr.add_argument("--grid", type=int, default=101, help="chart grid points per axis")
+    pr.add_argument("--out", type=A.output, help="write a (tau, kr) chart per sigma (PNG + CSV) "
+                    "into this folder (created if missing; its parent must exist)")
+    pr.add_argument("--grid", type=A.integer(8, 2000), default=101,
+                    help="chart grid points per axis (8..2000)")
     pr.add_argument("--json", action="store_true", help="print JSON")
     pr.set_defaults(func=_run_pr)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -63,11 +63,11 @@ def _polys(args: argparse.Namespace):
     if args.p or args.q:
         if not (args.p and args.q):
             raise ModelError("--p and --q: give both polynomials")
-        return _floats(args.p, "--p"), _floats(args.q, "--q"), "general"
+        return args.p, args.q, "general"
     if args.kp is None:
         raise ModelError("--kp: required (or give --p and --q)")
     if args.alpha:
-        alphas = _floats(args.alpha, "--alpha")
+        alphas = args.alpha
     else:
         if args.alpha1 is None or args.alpha2 is None:
             raise ModelError(
@@ -80,13 +80,22 @@ def _polys(args: argparse.Namespace):
 
 def _run_pr(args: argparse.Namespace) -> int:
     from ..charts import write_chart
+    from ..output import output_dir
     from ..tune_pr import pr_chart, tau_intervals, tune_pr
 
+    if args.out:
+        output_dir(args.out, "--out")  # refuse a bad folder before the work, not after
+    import numpy as np
+
     p, q, form = _polys(args)
-    if args.count < 0:
-        raise ModelError(f"--count: expected >= 0, got {args.count}")
-    res = tune_pr(p, q, spectrum_count=args.count)
-    sigmas = _floats(args.sigma, "--sigma")
+    inputs = "--p, --q" if form == "general" else "--kp, --alpha1, --alpha2 (or --alpha)"
+    try:
+        with np.errstate(all="ignore"):
+            res = tune_pr(p, q, spectrum_count=args.count)
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+        raise ModelError(f"{inputs}: the tuning fails numerically for p = {p}, q = {q} "
+                         f"({exc}); use gains of a sensible magnitude") from exc
+    sigmas = args.sigma
     kr = res.kr if args.kr is None else args.kr
     tau_max = 5 * res.tau if args.tau_max is None else args.tau_max
     bounds = []
@@ -109,19 +118,18 @@ def _run_pr(args: argparse.Namespace) -> int:
             }
         )
     charts = {}
-    if args.out:
-        for sg in sigmas:
-            ch = pr_chart(
-                p,
-                q,
-                sg,
-                (0.0, min(tau_max, 3 * res.tau)),
-                (0.0, 2.0 * max(res.kr, kr)),
-                n=args.grid,
-                progress=not args.json,
-                marks={"(tau*, kr*)": (res.tau, res.kr)},
-            )
-            charts[f"sigma={sg:g}"] = {**write_chart(ch, args.out), **ch.summary()}
+    for sg in sigmas if args.out else ():
+        ch = pr_chart(
+            p,
+            q,
+            sg,
+            (0.0, min(tau_max, 3 * res.tau)),
+            (0.0, 2.0 * max(res.kr, kr)),
+            n=args.grid,
+            progress=not args.json,
+            marks={"(tau*, kr*)": (res.tau, res.kr)},
+        )
+        charts[f"sigma={sg:g}"] = {**write_chart(ch, args.out), **ch.summary()}
     out = {"form": form, "p": list(p), "q": list(q), "design": res.to_dict(), "boundaries": bounds}
     if charts:
         out["charts"] = charts

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import TauctlError
+from . import _args as A
 
 __all__ = ["add_subparser"]
 
@@ -24,7 +25,9 @@ def add_subparser(sub) -> None:
     )
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--report", metavar="DIR", help="write report.md, report.html and plots here")
+    p.add_argument("--report", metavar="DIR", type=A.output,
+                   help="write report.md, report.html and plots here (created if missing; its "
+                   "parent must exist); they appear together or not at all")
     p.set_defaults(func=run)
 
 
@@ -32,6 +35,10 @@ def run(args) -> int:
     from .. import scenario as scn
     from .. import verify as vf
 
+    if args.report:
+        from ..output import output_dir
+
+        output_dir(args.report, "--report")  # refuse a bad folder before the work, not after
     t0 = time.perf_counter()
     loaded = [scn.load(path) for path in args.scenarios]  # all-or-nothing validation first
     verdicts = []

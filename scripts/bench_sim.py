@@ -273,8 +273,9 @@ def main() -> int:
         print("bench-sim: jitcdde peer", file=sys.stderr)
         res["peer_jitcdde"] = peer()
         res["peer_jitcdde"]["target_ratio"] = TARGET_PEER
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"sim": res}, indent=2, default=_json) + "\n")
+    from tauctl.output import write_text
+
+    write_text(args.out, json.dumps({"sim": res}, indent=2, default=_json) + "\n", "--out")
     print(f"bench-sim: wrote {args.out}", file=sys.stderr)
     return 0
 

@@ -15,7 +15,9 @@ def main() -> int:
                 merged[key].update(value)
             else:
                 merged[key] = value
-    dst.write_text(json.dumps(merged, indent=2, sort_keys=True) + "\n")
+    from tauctl.output import write_text  # atomic, umask mode, /dev/null in place
+
+    write_text(dst, json.dumps(merged, indent=2, sort_keys=True) + "\n", "bench.json")
     print(json.dumps(merged, indent=2, sort_keys=True))
     print(f"bench: wrote {dst}", file=sys.stderr)
     return 0

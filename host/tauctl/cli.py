@@ -11,8 +11,8 @@ Exit status (docs/errors.md): 0 ok; 1 a check failed or a run diverged; 2 bad in
 ``error: …`` line naming the option, field or file: every TauctlError, an OS error on a named
 file, a numerical failure on the given inputs); 70 an internal error (``error: internal: …``,
 please report it; ``--debug`` or ``TAUCTL_DEBUG=1`` shows the traceback); 130 interrupted
-(Ctrl-C), 143 terminated (SIGTERM); 141 standard output closed (``| head``). Whatever fails,
-no partial output is left (:mod:`tauctl.output`).
+(Ctrl-C), 143 terminated (SIGTERM; 129 for SIGHUP); 141 standard output closed (``| head``).
+Whatever fails, no partial output is left (:mod:`tauctl.output`).
 """
 
 from __future__ import annotations
@@ -36,8 +36,12 @@ EXIT_INTERRUPTED, EXIT_PIPE, EXIT_TERMINATED = 130, 141, 143
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised like Ctrl-C so that every clean-up path (temporaries removed, logs
-    closed) runs; the CLI exits with 143."""
+    """SIGTERM (or SIGHUP), raised like Ctrl-C so that every clean-up path (temporaries
+    removed, logs closed) runs; the CLI exits with 128 + the signal number (143, 129)."""
+
+    def __init__(self, signum: int = signal.SIGTERM) -> None:
+        super().__init__(signum)
+        self.signum = int(signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,8 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _on_sigterm(_sig, _frame) -> None:
-    raise Terminated
+def _on_signal(sig, _frame) -> None:
+    raise Terminated(sig)
 
 
 def _numeric_error(exc: BaseException) -> str | None:
@@ -95,16 +99,17 @@ def _quiet_stdout() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get("TAUCTL_DEBUG", "") not in ("", "0")
-    old_term = None
-    try:
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread (an embedding application): leave it alone
-        pass
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, _on_signal)
+        except ValueError:  # not the main thread (an embedding application): leave it alone
+            pass
     try:
         return _main(argv, debug)
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _main(argv: list[str] | None, debug: bool) -> int:
@@ -128,8 +133,8 @@ def _main(argv: list[str] | None, debug: bool) -> int:
             raise
         _error(str(exc))
         return EXIT_USAGE
-    except Terminated:
-        return EXIT_TERMINATED
+    except Terminated as exc:
+        return 128 + exc.signum
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     except BrokenPipeError:

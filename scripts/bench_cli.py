@@ -4,7 +4,9 @@
    the minimum is the figure that says what the code costs): ``tauctl --help`` (the parser of
    every command: no numpy, scipy, matplotlib, lcm or native library), and a small
    ``tauctl spectrum scenarios/dde-lambert.toml --count 4`` (the whole command: numpy, scipy,
-   the scenario, the continuous engine, the output). Targets 0.3 s and 0.35 s.
+   the scenario, the continuous engine, the output). Targets 0.3 s and 0.35 s. The CPU time
+   (user + system, min of the same runs) and the load average are reported beside: on a
+   loaded machine the wall time measures the neighbours, the CPU time the code.
 
 2. Memory. Peak resident set (``ru_maxrss`` of the child from ``wait4``) and wall time of
    ``tauctl sim scenarios/szaksz2021-pd-stable.toml --duration 2000`` at 10 kHz (20 million
@@ -41,8 +43,8 @@ def _console_script() -> list[str]:
     return [str(exe)] if exe.exists() else TAUCTL
 
 
-def _run(argv: list[str], cwd: Path) -> tuple[float, float, int]:
-    """Wall time [s], peak RSS [MB] and exit status of one process."""
+def _run(argv: list[str], cwd: Path) -> tuple[float, float, float]:
+    """Wall time [s], peak RSS [MB] and CPU time (user + system) [s] of one process."""
     t0 = time.perf_counter()
     p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, ru = os.wait4(p.pid, 0)
@@ -51,15 +53,19 @@ def _run(argv: list[str], cwd: Path) -> tuple[float, float, int]:
     err = p.stderr.read().decode(errors="replace") if p.stderr else ""
     if p.returncode != 0:
         raise SystemExit(f"bench-cli: {' '.join(argv)} exited {p.returncode}: {err[-2000:]}")
-    return wall, ru.ru_maxrss / 1024.0, p.returncode
+    return wall, ru.ru_maxrss / 1024.0, ru.ru_utime + ru.ru_stime
 
 
 def startup(exe: list[str]) -> dict:
     out = {}
     for key, args in (("help_s", ["--help"]), ("spectrum_s", SPECTRUM)):
-        walls = [_run(exe + args, ROOT)[0] for _ in range(REPEATS)]
+        runs = [_run(exe + args, ROOT) for _ in range(REPEATS)]
+        walls = [r[0] for r in runs]
         out[key] = round(min(walls), 4)
         out[key.replace("_s", "_all_s")] = [round(w, 4) for w in walls]
+        # CPU time of the same processes: what the wall time is on an idle machine
+        out[key.replace("_s", "_cpu_s")] = round(min(r[2] for r in runs), 4)
+    out["load_average"] = [round(x, 2) for x in os.getloadavg()]
     return out
 
 

@@ -146,6 +146,11 @@ def _main(argv: list[str] | None, debug: bool) -> int:
         if isinstance(exc, OSError):
             _error(_os_error(exc))
             return EXIT_USAGE
+        if isinstance(exc, ModuleNotFoundError) and exc.name and \
+                not exc.name.startswith("tauctl"):
+            _error(f"{command}: needs the Python package {exc.name!r}, which is not installed "
+                   "(`make setup` installs the dependencies into .venv)")
+            return EXIT_USAGE
         msg = _numeric_error(exc)
         if msg is not None:
             _error(msg)

@@ -278,6 +278,10 @@ def test_internal_errors_exit_70_with_a_hint_and_debug_shows_the_traceback(monke
     (OSError(28, "No space left on device", "/x/y"), 2, "error: /x/y: No space left on device"),
     (FloatingPointError("overflow"), 2, "error: the computation overflowed"),
     (MemoryError(), 2, "error: out of memory"),
+    (ModuleNotFoundError("No module named 'nosuch'", name="nosuch"), 2,
+     "error: tauctl boom: needs the Python package 'nosuch'"),
+    (ModuleNotFoundError("No module named 'tauctl.x'", name="tauctl.x"), 70,
+     "error: internal: ModuleNotFoundError"),
     (KeyboardInterrupt(), 130, ""),
     (cli.Terminated(), 143, ""),
 ])

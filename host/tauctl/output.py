@@ -11,7 +11,9 @@ Every command that writes a user-named path goes through this module:
   place, as every Unix tool does; it is never replaced by a file. ``/dev/full`` is an error that
   names the option, and the device stays a device.
 - A **directory, socket or block device** in the way is an error; nothing is written.
-- ``-`` is standard output, for the options that document it.
+- ``-`` is standard output, for the options that document it; ``/dev/stdout``, ``/dev/fd/N``
+  and ``/proc/self/fd/N`` are written through that descriptor (at its offset: a shell
+  redirection to a file is extended, not replaced).
 - The **parent folder must exist**: a missing one is an error naming it (tauctl never creates a
   chain of folders from a typo). A folder *output* (``chart --out DIR``, ``verify --report DIR``)
   is itself created when missing (its parent must exist), and removed again when the command
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import stat
 import sys
@@ -56,9 +59,31 @@ __all__ = [
     "output_dir",
     "new_file_mode",
     "is_stdout",
+    "writes_stdout",
 ]
 
 STDOUT = "-"
+_FD_PATH = re.compile(r"^/(?:dev/(?:(stdout|stderr)|fd/(\d+))|proc/(self|\d+)/fd/(\d+))$")
+
+
+def _fd_number(path: str) -> int | None:
+    """The descriptor that /dev/stdout, /dev/stderr, /dev/fd/N or /proc/self/fd/N names."""
+    m = _FD_PATH.match(os.path.abspath(path))
+    if not m:
+        return None
+    std, devfd, pid, procfd = m.groups()
+    if std:
+        return 1 if std == "stdout" else 2
+    if devfd is not None:
+        return int(devfd)
+    if pid == "self" or int(pid) == os.getpid():
+        return int(procfd)
+    return None
+
+
+def writes_stdout(path: object) -> bool:
+    """True when ``path`` is standard output: ``-``, /dev/stdout, /dev/fd/1, /proc/self/fd/1."""
+    return is_stdout(path) or (isinstance(path, str) and _fd_number(path) == 1)
 
 
 def is_stdout(path: object) -> bool:
@@ -108,6 +133,7 @@ class _Target:
         self.option = option
         self.shown = os.fspath(path)
         self.kind = "file"
+        self.fd = -1
         self.mode = 0
         self.ids: tuple[int, int] | None = None
         if stdout and is_stdout(self.shown):
@@ -116,13 +142,27 @@ class _Target:
             return
         if self.shown == "":
             raise OutputError(option, self.shown, "expected a file name, got an empty string")
-        self.real = Path(os.path.realpath(self.shown))
+        fd = _fd_number(self.shown)
+        if fd is not None:
+            # /dev/stdout, /dev/fd/N, /proc/self/fd/N: this process's descriptor N, whatever it
+            # points to (a pipe, a terminal, a file the shell redirected): written through it,
+            # at its offset, never replaced
+            self.kind = "fd"
+            self.fd = fd
+            self.real = Path(self.shown)
+            return
         try:
-            st = os.stat(self.real)
+            st = os.stat(self.shown)  # through symbolic links
         except (FileNotFoundError, NotADirectoryError):
             st = None
         except OSError as exc:
             raise OutputError(option, self.shown, _strerror(exc)) from exc
+        if st is not None and (stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
+            self.kind = "device"
+            self.real = Path(self.shown)
+            return
+        # a regular file is replaced where it really is (a link to it stays a link)
+        self.real = Path(os.path.realpath(self.shown))
         if st is None:
             self._check_parent()
             self.mode = new_file_mode()
@@ -131,8 +171,6 @@ class _Target:
                 raise OutputError(option, self.shown, f"exists{exists_hint}")
             self.mode = stat.S_IMODE(st.st_mode)
             self.ids = (st.st_uid, st.st_gid)
-        elif stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode):
-            self.kind = "device"
         else:
             raise OutputError(option, self.shown, f"is {_kind(st.st_mode)}; tauctl writes only "
                               "regular files, character devices and FIFOs")
@@ -316,6 +354,15 @@ class Transaction:
         if t.kind == "stdout":
             raw: IO = getattr(sys.stdout, "buffer", sys.stdout) if binary else sys.stdout
             item.fh = _Guarded(raw, t, own=False)
+        elif t.kind == "fd":
+            if t.fd == 1:
+                sys.stdout.flush()  # what was printed before comes first
+            try:
+                raw = os.fdopen(os.dup(t.fd), "wb" if binary else "w",
+                                **({} if binary else {"encoding": encoding, "newline": newline}))
+            except OSError as exc:
+                raise OutputError(option, t.shown, f"cannot write: {_strerror(exc)}") from exc
+            item.fh = _Guarded(raw, t, own=True)
         elif t.kind == "device":
             try:
                 raw = open(t.real, "wb" if binary else "w",  # noqa: SIM115 (closed at commit)
@@ -347,7 +394,7 @@ class Transaction:
         self._check_open()
         item = _Item(_Target(path, option, overwrite, False, exists_hint))
         t = item.target
-        if t.kind == "device":
+        if t.kind in ("device", "fd"):
             self._items.append(item)
             return t.real
         with _deferred_signals(self._defer):

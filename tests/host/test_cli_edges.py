@@ -340,6 +340,19 @@ def test_sim_to_dev_null_and_stdout(tmp_path):
     assert "sim: szaksz2021-pd-stable" in r.stderr  # the summary goes to stderr
 
 
+def test_sim_to_dev_stdout_redirected_to_a_file_keeps_every_row(tmp_path):
+    # `--out /dev/stdout > file`: the rows go through the shell's descriptor (not a new file
+    # under that name, which would clobber the redirection) and the summary goes to stderr
+    path = tmp_path / "rows.csv"
+    with open(path, "w") as f:
+        r = subprocess.run([sys.executable, "-m", "tauctl", "sim", str(PD), "--duration", "0.01",
+                            "--out", "/dev/stdout"], stdout=f, stderr=subprocess.PIPE,
+                           text=True, timeout=300)
+    assert r.returncode == 0 and "sim: szaksz2021-pd-stable" in r.stderr
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("t [s],") and len(lines) == 101 and lines[-1].startswith("0.0099,")
+
+
 def test_sim_closed_pipe_ends_quietly_with_141():
     p = subprocess.Popen([sys.executable, "-m", "tauctl", "sim", str(PD), "--duration", "100",
                           "--out", "-"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)

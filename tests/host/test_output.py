@@ -195,3 +195,20 @@ def test_path_for_libraries_that_write_by_name_keeps_the_suffix(tmp_path):
 def test_output_error_is_also_an_oserror():
     with pytest.raises(OSError):
         output.write_text("/proc/no-such-dir/x", "x", option="--out")
+
+
+def test_dev_fd_writes_through_the_open_descriptor_at_its_offset(tmp_path):
+    # /dev/fd/N and /proc/self/fd/N name this process's descriptor: written through it (at the
+    # offset a shell redirection left), never replaced by a new file
+    p = tmp_path / "redirected.txt"
+    with open(p, "w") as f:
+        f.write("before\n")
+        f.flush()
+        ino = os.fstat(f.fileno()).st_ino
+        output.write_text(f"/dev/fd/{f.fileno()}", "through the fd\n", option="--out")
+        output.write_text(f"/proc/self/fd/{f.fileno()}", "and again\n", option="--out")
+        f.write("after\n")
+    assert p.read_text() == "before\nthrough the fd\nand again\nafter\n"
+    assert p.stat().st_ino == ino
+    assert output.writes_stdout("/dev/stdout") and output.writes_stdout("-")
+    assert not output.writes_stdout("/dev/stderr") and not output.writes_stdout("out.csv")

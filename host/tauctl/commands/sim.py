@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     scn = scenario.load(args.scenario)
     if args.rate is not None:
         scn = scenario.with_rate(scn, args.rate)
-    to_stdout = output.is_stdout(args.out)
+    to_stdout = output.writes_stdout(args.out)
     size_option = "sim.duration" if args.duration is None else "--duration"
     if args.out is not None:
         output.check_output(args.out, "--out", stdout=True)

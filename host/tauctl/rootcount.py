@@ -27,6 +27,7 @@ import numpy as np
 from .errors import ModelError, TauctlError
 
 __all__ = [
+    "check_grid",
     "QuasiPolynomial",
     "OnBoundary",
     "count_roots_right",
@@ -314,7 +315,9 @@ def count_roots_right(qp: QuasiPolynomial, c: float = 0.0) -> int:
     w_max = max(float(wl[0]), 1e-9)
     tau_max = qp.max_delay
     step0 = min(w_max / 64.0, 0.25 / tau_max if tau_max > 0 else w_max / 64.0)
-    w = np.linspace(0.0, w_max, int(math.ceil(w_max / step0)) + 1)
+    nw = int(math.ceil(w_max / step0)) + 1
+    check_grid(nw, 1, tau_max, w_max)
+    w = np.linspace(0.0, w_max, nw)
     s = c + 1j * w
     q, rate = _phase_rate(qp, s)
     for _ in range(80):
@@ -400,7 +403,9 @@ def count_roots_batch(
             w_max = max(float(np.max(wl[gi])), 1e-9)
             tau_max = float(max(np.max(t[idx]) for t in tau_arr))
             step = min(w_max / 128.0, 0.1 / tau_max if tau_max > 0 else w_max / 128.0)
-            w = np.linspace(0.0, w_max, int(math.ceil(w_max / step)) + 1)
+            nw = int(math.ceil(w_max / step)) + 1
+            check_grid(nw, idx.size, tau_max, w_max)
+            w = np.linspace(0.0, w_max, nw)
             s = c + 1j * w
             q = np.zeros((idx.size, w.size), dtype=complex)
             dq = np.zeros_like(q)
@@ -445,6 +450,24 @@ def count_roots_batch(
             if progress is not None:
                 progress(idx.size)
     return counts
+
+
+#: Bytes per (point, frequency) of a root count's working arrays: the quasi-polynomial, its
+#: derivative and the phase steps (complex), the scale and the rate (real), with headroom for
+#: the refinement of count_roots_right.
+_GRID_BYTES = 96
+
+
+def check_grid(nw: int, npts: int, tau_max: float, w_max: float) -> None:
+    """Refuse a frequency grid that would not fit the memory budget (a long delay or a large
+    root modulus makes the argument-principle grid long): a BudgetError naming the delay."""
+    from . import budget
+
+    need = float(nw) * float(npts) * _GRID_BYTES
+    if need > budget.current():
+        budget.check("delay", need, got=f"tau = {tau_max:.6g} s (a grid of {nw:.3g} frequencies "
+                     f"up to {w_max:.3g} rad/s for {npts} point{'s' if npts != 1 else ''})",
+                     what="root counts on a frequency grid")
 
 
 def _polyval_rows(a: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -43,7 +43,13 @@ from scipy.optimize import brentq
 from .charts import Chart, DCurve, label_regions
 from .errors import ModelError
 from .progress import progress_bar
-from .rootcount import QuasiPolynomial, count_roots_batch, count_roots_right, real_coefficients
+from .rootcount import (
+    QuasiPolynomial,
+    check_grid,
+    count_roots_batch,
+    count_roots_right,
+    real_coefficients,
+)
 
 __all__ = [
     "pr_chain_polynomials",
@@ -300,7 +306,8 @@ def _crossing_taus(
             break
         w_hi *= 1.5
     w_hi *= 2 ** (1 / max(deg_gap, 1))
-    n = max(20001, int(w_hi * tau_max * 400))
+    n = max(20001, int(min(w_hi * tau_max * 400, 2.0**62)))
+    check_grid(n, 1, tau_max, w_hi)  # a long tau_max needs a long frequency grid
     w = np.linspace(1e-9 * w_hi, w_hi, n)
     s = -sigma + 1j * w
     R = np.polyval(p, s) / np.polyval(q, s)

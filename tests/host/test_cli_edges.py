@@ -113,6 +113,9 @@ def _corpus(tmp: Path) -> list[dict]:
         hopf + ["--sweep", "1.1:1:5"], hopf + ["--sweep", "a:b:c"], hopf + ["--kp-ratio=-1"],
         hopf + ["--kp", "0"], ["hopf"], ["hopf", "--m1", "1"],
         tune + ["--grid", "0"], tune + ["--count", "-1"], tune + ["--sigma", "-2"],
+        tune + ["--tau-max", "1e4"], tune + ["--tau-max", "1e300"],
+        ["receptance", str(ARAUJO), "--poles", "-5+38j", "--maxiter", "100000", "--popsize",
+         "1000"],
         tune + ["--sigma", ""], ["tune", "pr"], ["tune", "pr", "--p", "1,2"],
         ["tune", "pr", "--p", "1,x", "--q", "1"],
         ["chart", "pd", "--alpha", "0.5", "--out", f"{d}/c", "--grid", "3"],
@@ -221,6 +224,7 @@ def test_error_lines_name_the_option_and_what_was_expected(tmp_path):
         ["record", "--out", str(tmp_path), "--duration", "0"],
         ["replay", str(tmp_path)],
         ["monitor", "--headless", "--duration", "0", "--fields", "measured[x]"],
+        ["tune", "pr", "--kp", "1", "--alpha1", "1", "--alpha2", "1", "--tau-max", "1e4"],
     ]
     want = [
         "error: --duration: expected a finite number > 0 [s], got 'inf'",
@@ -233,6 +237,7 @@ def test_error_lines_name_the_option_and_what_was_expected(tmp_path):
         f"error: --out: {tmp_path}: is a directory",
         f"error: LOG: expected a file, got '{tmp_path} (a directory)'",
         "error: --fields: expected measured[i], delayed[i] or plant[i] with an index i >= 0",
+        "error: --tau-max: expected root counts on a frequency grid within the memory budget",
     ]
     results = _walk([{"argv": c, "cwd": str(tmp_path)} for c in cases])
     for r, w in zip(results, want, strict=True):

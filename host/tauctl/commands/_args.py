@@ -37,6 +37,7 @@ __all__ = [
     "nonempty",
     "known_names",
     "input_file",
+    "renamed",
     "output",
     "MAX_SWEEP",
 ]
@@ -284,3 +285,22 @@ def input_file(name: str, path: str) -> str:
     if not os.access(path, os.R_OK):
         raise ScenarioError(name, "a readable file", f"{path} (permission denied)")
     return path
+
+
+class renamed:
+    """Within the block, a BudgetError about ``field`` (an engine's name for the input that
+    sets a size, e.g. "delay") is raised again under ``option``, the name the user typed."""
+
+    def __init__(self, field: str, option: str) -> None:
+        self.field, self.option = field, option
+
+    def __enter__(self) -> renamed:
+        return self
+
+    def __exit__(self, et, exc, tb) -> bool:
+        from ..errors import BudgetError
+
+        if isinstance(exc, BudgetError) and exc.field == self.field:
+            raise BudgetError(self.option, exc.expected, exc.got, need=exc.need,
+                              budget=exc.budget) from exc
+        return False

@@ -150,7 +150,7 @@ def _plot_kp_max(rows: list[dict], path: Path, tx) -> str:
 
 
 def _run_pid_tdf(args: argparse.Namespace) -> int:
-    from ..charts import PidTdfPlant, pid_tdf_chart, pid_tdf_hopf, pid_tdf_omega1, write_chart
+    from ..charts import PidTdfPlant
     from ..output import output_dir
 
     output_dir(args.out, "--out")
@@ -167,6 +167,13 @@ def _run_pid_tdf(args: argparse.Namespace) -> int:
         v_rv=args.v_rv,
     )
     T_range = args.T_range
+    with A.renamed("delay", "--T-range"):
+        return _pid_tdf_chart(args, plant, T_range, n)
+
+
+def _pid_tdf_chart(args, plant, T_range, n) -> int:
+    from ..charts import pid_tdf_chart, pid_tdf_hopf, pid_tdf_omega1, write_chart
+
     hopf = pid_tdf_hopf(args.K0, plant, T_max=T_range[1])
     marks = {f"Hopf n={h.n}": (h.T, args.K0) for h in hopf[:4]}
     ch = pid_tdf_chart(

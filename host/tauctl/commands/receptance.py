@@ -120,8 +120,17 @@ def _roots_text(chk: dict) -> str:
     return ", ".join(f"{r['re']:.4f}{r['im']:+.4f}j" for r in chk["roots"] if r["im"] >= 0)
 
 
+#: Most differential-evolution members (generations x population factor) one design may try.
+MAX_DE_MEMBERS = 200_000
+
+
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
+
+    if not args.no_robust and (args.maxiter + 1) * args.popsize > MAX_DE_MEMBERS:
+        raise ModelError(f"--maxiter x --popsize: expected at most {MAX_DE_MEMBERS} "
+                         f"differential-evolution members (each a spectrum and Nyquist check), "
+                         f"got ({args.maxiter} + 1) x {args.popsize}")
 
     from ..receptance import place_poles, robust_design, spectrum_check
 

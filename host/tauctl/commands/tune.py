@@ -79,6 +79,11 @@ def _polys(args: argparse.Namespace):
 
 
 def _run_pr(args: argparse.Namespace) -> int:
+    with A.renamed("delay", "--tau-max"):
+        return _pr(args)
+
+
+def _pr(args: argparse.Namespace) -> int:
     from ..charts import write_chart
     from ..output import output_dir
     from ..tune_pr import pr_chart, tau_intervals, tune_pr

@@ -39,7 +39,6 @@ import math
 import multiprocessing
 import os
 import re
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -1450,22 +1449,12 @@ def design_text(d: Design, source_text: str) -> str:
 
 
 def write_design(d: Design, source_text: str, path: str | Path) -> Path:
-    """Write the designed scenario atomically (a temporary file beside the target, renamed)."""
-    path = Path(path)
-    text = design_text(d, source_text)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise ScenarioError("--out", "a path in an existing directory", str(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write the designed scenario under the output policy of :mod:`tauctl.output` (a temporary
+    beside the target, renamed when complete; a missing folder is an error naming --out)."""
+    from .output import write_text
+
+    write_text(path, design_text(d, source_text), "--out")
+    return Path(path)
 
 
 # ------------------------------------------------------------------------------ PD chart

@@ -32,13 +32,13 @@ from __future__ import annotations
 import mmap
 import os
 import struct
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from .errors import LinkError
+from .errors import LinkError, OutputError
+from .output import Transaction
 
 __all__ = [
     "SYNC",
@@ -218,58 +218,48 @@ def encode_event(number: int, timestamp: int, channel: str, data: bytes) -> byte
 
 
 class LogWriter:
-    """Write an LCM log: events numbered from 0, into a temporary file renamed on close.
+    """Write an LCM log: events numbered from 0, under the output policy of :mod:`tauctl.output`
+    (a temporary beside the target, renamed on close with the umask's permissions; a device or
+    FIFO written in place; a directory, socket or missing folder refused).
 
     ``overwrite=False`` refuses an existing target. :meth:`abort` (or an exception inside a
     ``with`` block) removes the temporary file and leaves the target as it was.
     """
 
-    def __init__(self, path: str | Path, overwrite: bool = False) -> None:
+    def __init__(self, path: str | Path, overwrite: bool = False, option: str = "log") -> None:
         self.path = Path(path)
-        if self.path.is_dir():
-            raise LinkError(f"log {self.path}: expected a file name, got a directory")
-        if self.path.exists() and not overwrite:
-            raise LinkError(f"{self.path} exists (use --force to overwrite)")
-        if self.path.exists() and not self.path.is_file():
-            raise LinkError(f"log {self.path}: expected a regular file, got a special file")
-        parent = self.path.parent
-        if not parent.is_dir():
-            raise LinkError(f"log {self.path}: the folder {parent} does not exist")
+        self._tx = Transaction()
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=parent)
-        except OSError as exc:
-            raise LinkError(f"cannot write log {self.path}: {exc.strerror or exc}") from exc
-        self._tmp = Path(tmp)
-        self._f = os.fdopen(fd, "wb", buffering=1 << 16)
+            self._f = self._tx.open(path, option, binary=True, overwrite=overwrite,
+                                    exists_hint=" (use --force to overwrite)")
+        except OutputError as exc:
+            raise LinkError(str(exc)) from exc
+        self._done = False
         self.events = 0
         self.bytes = 0
 
     def write_event(self, timestamp: int, channel: str, data: bytes) -> None:
         rec = encode_event(self.events, timestamp, channel, data)
-        self._f.write(rec)
+        try:
+            self._f.write(rec)
+        except OutputError as exc:
+            raise LinkError(str(exc)) from exc
         self.events += 1
         self.bytes += len(rec)
 
     def close(self) -> None:
-        """Flush, give the file the permissions of a new file (umask), rename it into place."""
-        if self._f.closed:
+        """Flush and rename the log into place (nothing is left behind on failure)."""
+        if self._done:
             return
+        self._done = True
         try:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._f.close()
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self._tmp, 0o666 & ~umask)
-            os.replace(self._tmp, self.path)
-        except OSError as exc:
-            self.abort()
-            raise LinkError(f"cannot write log {self.path}: {exc.strerror or exc}") from exc
+            self._tx.commit()
+        except OutputError as exc:
+            raise LinkError(f"cannot write log {self.path}: {exc.reason}") from exc
 
     def abort(self) -> None:
-        if not self._f.closed:
-            self._f.close()
-        self._tmp.unlink(missing_ok=True)
+        self._done = True
+        self._tx.abort()
 
     def __enter__(self) -> LogWriter:
         return self

@@ -31,12 +31,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import struct
 import subprocess
 import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +42,7 @@ from pathlib import Path
 from . import lcm_types as T
 from .errors import LinkError
 from .lcm_log import LogReader
+from .output import Transaction
 
 __all__ = [
     "SCHEMA_PREFIX",
@@ -359,18 +358,13 @@ def _params_meta(p) -> dict[str, str]:
 
 
 def check_output(out: str | Path, overwrite: bool = False) -> Path:
-    """``out`` as an MCAP target: a new file in an existing folder, or a regular file to
-    replace when ``overwrite``; LinkError naming --mcap otherwise."""
-    out = Path(out)
-    if out.is_dir():
-        raise LinkError(f"--mcap {out}: expected a file name, got a directory")
-    if out.exists() and not out.is_file():
-        raise LinkError(f"--mcap {out}: expected a regular file, got a special file")
-    if out.exists() and not overwrite:
-        raise LinkError(f"--mcap {out}: exists (use --force to overwrite)")
-    if not out.parent.is_dir():
-        raise LinkError(f"--mcap {out}: the folder {out.parent} does not exist")
-    return out
+    """``out`` as an MCAP target under the output policy of :mod:`tauctl.output` (a new file in
+    an existing folder, a regular file to replace when ``overwrite``, a device written in
+    place); OutputError naming --mcap otherwise."""
+    from .output import check_output as check
+
+    check(out, "--mcap", overwrite=overwrite, exists_hint=" (use --force to overwrite)")
+    return Path(out)
 
 
 def export_mcap(log: str | Path, out: str | Path, overwrite: bool = False,
@@ -394,73 +388,66 @@ def export_mcap(log: str | Path, out: str | Path, overwrite: bool = False,
 
     t0 = time.monotonic()
     st = ExportStats(path=str(out))
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as f, LogReader(log) as reader:
-            w = Writer(f, compression=comp)
-            w.start(profile="", library="tauctl")
-            types = {cls._get_packed_fingerprint(): cls
-                     for cls in (T.telemetry_t, T.params_t, T.param_request_t,
-                                 T.param_response_t)}
-            schema_ids: dict[type, int] = {}
-            chan_ids: dict[tuple, int] = {}
-            last_params = None
-            for ev in reader:
-                data = ev.data
-                cls = types.get(data[:8])
-                dec = _decode(cls, data) if cls is not None else None
-                if dec is not None:
-                    sid = schema_ids.get(cls)
-                    if sid is None:
-                        sid = w.register_schema(name=SCHEMA_PREFIX + _type_name(cls),
-                                                encoding="jsonschema",
-                                                data=json.dumps(json_schema(cls)).encode())
-                        schema_ids[cls] = sid
-                    key = (ev.channel, cls)
-                    payload, pub = dec
-                    st.json_messages += 1
-                    if cls is T.params_t and ev.channel == T.CHANNEL_PARAMS:
-                        last_params = cls.decode(data)
-                    elif cls is T.param_response_t and ev.channel == T.CHANNEL_PARAM_RESPONSE:
-                        resp = cls.decode(data)
-                        last_params = resp.params if resp.accepted else last_params
-                else:
-                    key, sid, payload, pub = (ev.channel, None), 0, data, 0
-                    st.raw_messages += 1
-                cid = chan_ids.get(key)
-                if cid is None:
-                    cid = w.register_channel(topic=ev.channel,
-                                             message_encoding="json" if sid else "lcm",
-                                             schema_id=sid or 0)
-                    chan_ids[key] = cid
-                log_ns = ev.timestamp * 1000
-                w.add_message(channel_id=cid, log_time=log_ns,
-                              publish_time=pub * 1000 if pub > 0 else log_ns,
-                              data=payload, sequence=ev.number & 0xFFFFFFFF)
-                st.channels[ev.channel] = st.channels.get(ev.channel, 0) + 1
-                st.events += 1
-            st.damage = list(reader.damage)
-            meta = {"source_log": Path(log).name, "events": str(st.events),
-                    "json_messages": str(st.json_messages), "raw_messages": str(st.raw_messages),
-                    "damaged_regions": json.dumps([{"offset": d.offset, "bytes": d.length,
-                                                    "after_event": d.after_event,
-                                                    "reason": d.reason} for d in st.damage])}
-            w.add_metadata("tauctl", meta)
-            if last_params is not None:
-                w.add_metadata("tauctl.scenario", _params_meta(last_params))
-            if roots is not None:
-                w.add_metadata("tauctl.predicted_roots", {
-                    "scenario_file": Path(scenario).name, "model": "sampled",
-                    "roots": json.dumps(roots)})
-            w.finish()
+    with Transaction() as tx, LogReader(log) as reader:  # the MCAP appears whole or not at all
+        f = tx.open(out, "--mcap", binary=True, overwrite=overwrite,
+                    exists_hint=" (use --force to overwrite)")
+        w = Writer(f, compression=comp)
+        w.start(profile="", library="tauctl")
+        types = {cls._get_packed_fingerprint(): cls
+                 for cls in (T.telemetry_t, T.params_t, T.param_request_t,
+                             T.param_response_t)}
+        schema_ids: dict[type, int] = {}
+        chan_ids: dict[tuple, int] = {}
+        last_params = None
+        for ev in reader:
+            data = ev.data
+            cls = types.get(data[:8])
+            dec = _decode(cls, data) if cls is not None else None
+            if dec is not None:
+                sid = schema_ids.get(cls)
+                if sid is None:
+                    sid = w.register_schema(name=SCHEMA_PREFIX + _type_name(cls),
+                                            encoding="jsonschema",
+                                            data=json.dumps(json_schema(cls)).encode())
+                    schema_ids[cls] = sid
+                key = (ev.channel, cls)
+                payload, pub = dec
+                st.json_messages += 1
+                if cls is T.params_t and ev.channel == T.CHANNEL_PARAMS:
+                    last_params = cls.decode(data)
+                elif cls is T.param_response_t and ev.channel == T.CHANNEL_PARAM_RESPONSE:
+                    resp = cls.decode(data)
+                    last_params = resp.params if resp.accepted else last_params
+            else:
+                key, sid, payload, pub = (ev.channel, None), 0, data, 0
+                st.raw_messages += 1
+            cid = chan_ids.get(key)
+            if cid is None:
+                cid = w.register_channel(topic=ev.channel,
+                                         message_encoding="json" if sid else "lcm",
+                                         schema_id=sid or 0)
+                chan_ids[key] = cid
+            log_ns = ev.timestamp * 1000
+            w.add_message(channel_id=cid, log_time=log_ns,
+                          publish_time=pub * 1000 if pub > 0 else log_ns,
+                          data=payload, sequence=ev.number & 0xFFFFFFFF)
+            st.channels[ev.channel] = st.channels.get(ev.channel, 0) + 1
+            st.events += 1
+        st.damage = list(reader.damage)
+        meta = {"source_log": Path(log).name, "events": str(st.events),
+                "json_messages": str(st.json_messages), "raw_messages": str(st.raw_messages),
+                "damaged_regions": json.dumps([{"offset": d.offset, "bytes": d.length,
+                                                "after_event": d.after_event,
+                                                "reason": d.reason} for d in st.damage])}
+        w.add_metadata("tauctl", meta)
+        if last_params is not None:
+            w.add_metadata("tauctl.scenario", _params_meta(last_params))
+        if roots is not None:
+            w.add_metadata("tauctl.predicted_roots", {
+                "scenario_file": Path(scenario).name, "model": "sampled",
+                "roots": json.dumps(roots)})
+        w.finish()
         if st.events == 0:
             raise LinkError(f"{log} holds no LCM events; nothing to export")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     st.seconds = time.monotonic() - t0
     return st

@@ -78,13 +78,3 @@ def test_parser_takes_negative_numbers_as_values_and_words_errors(capsys):
     assert exc.value.code == 2
     assert capsys.readouterr().err.startswith(
         "error: --min-re: expected a finite number, got '-inf'")
-
-
-def test_input_file(tmp_path):
-    f = tmp_path / "log"
-    f.write_bytes(b"")
-    assert A.input_file("LOG", str(f)) == str(f)
-    with pytest.raises(ScenarioError, match="a directory"):
-        A.input_file("LOG", str(tmp_path))
-    with pytest.raises(ScenarioError, match="does not exist"):
-        A.input_file("LOG", str(tmp_path / "nope"))

@@ -63,6 +63,8 @@ def _required_prefix(words: tuple[str, ...], tmp: Path) -> list[str]:
         ("can",): ["--interface", "virtual", "--channel", "tauctl-edges"],
         ("bridge",): ["--interface", "virtual", "--channel", "tauctl-edges"],
         ("monitor",): ["--headless", "--duration", "0"],
+        ("design",): [str(PD)],
+        ("export",): [str(tmp / "empty.lcm"), "--mcap", str(tmp / "x.mcap")],
     }.get(words, [])
 
 
@@ -159,6 +161,13 @@ def _corpus(tmp: Path) -> list[dict]:
         ["bridge", "--interface", "virtual", "--node", "-1"],
         ["bridge", "--interface", "virtual", "--pos-fs", "0"],
         ["bridge", "--interface", "virtual", "--pos-fs", "1,2,3"],
+        ["export", d, "--mcap", f"{d}/x.mcap"], ["export", f"{d}/empty.lcm", "--mcap", d],
+        ["export", f"{d}/empty.lcm", "--mcap", f"{d}/x.mcap"],
+        ["export", f"{d}/empty.lcm", "--mcap", f"{d}/no/such.mcap"],
+        ["design", pd, "--out", f"{d}/no/such.toml"], ["design", pd, "--out", d],
+        ["design", pd, "--spread", "1"], ["design", pd, "--starts", "0"],
+        ["design", pd, "--bound", "kp=3:1"],
+        ["record", "--out", f"{d}/r.lcm", "--mcap", d, "--duration", "0"],
         ["run", pd, "--speed", "-1"], ["run", pd, "--decimation", "0"],
         ["run", pd, "--delay-headroom", "-1"],
     ]
@@ -235,7 +244,7 @@ def test_error_lines_name_the_option_and_what_was_expected(tmp_path):
         "error: --sweep: expected LO:HI:N with finite LO <= HI, LO > 0 and N an integer in "
         "[1, 100000], got '1:2:0'",
         f"error: --out: {tmp_path}: is a directory",
-        f"error: LOG: expected a file, got '{tmp_path} (a directory)'",
+        f"error: log {tmp_path}: expected an LCM log file, got a directory",
         "error: --fields: expected measured[i], delayed[i] or plant[i] with an index i >= 0",
         "error: --tau-max: expected root counts on a frequency grid within the memory budget",
     ]

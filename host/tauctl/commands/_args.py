@@ -36,7 +36,6 @@ __all__ = [
     "name_value",
     "nonempty",
     "known_names",
-    "input_file",
     "renamed",
     "output",
     "MAX_SWEEP",
@@ -264,27 +263,6 @@ def known_names(option: str, given: Iterable[str], known: Iterable[str],
         listing = ", ".join(known) + (f", {also}" if also else "")
         raise ScenarioError(option, f"names from: {listing}", ",".join(bad))
     return names
-
-
-def input_file(name: str, path: str) -> str:
-    """Refuse an input that cannot be read as a file: missing, a directory, no permission
-    (``error: LOG: expected a readable file, got 'logs/' (a directory)``)."""
-    import os
-    import stat
-
-    from ..errors import ScenarioError
-
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise ScenarioError(name, "an existing file", f"{path} (does not exist)") from None
-    except OSError as exc:
-        raise ScenarioError(name, "a readable file", f"{path} ({exc.strerror})") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise ScenarioError(name, "a file", f"{path} (a directory)")
-    if not os.access(path, os.R_OK):
-        raise ScenarioError(name, "a readable file", f"{path} (permission denied)")
-    return path
 
 
 class renamed:

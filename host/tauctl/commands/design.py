@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ScenarioError
+from . import _args as A
 
 __all__ = ["add_subparser", "run"]
 
@@ -42,13 +43,14 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="decay: minimise the spectral abscissa (default); robust: minimise Ms among "
         "stabilising points",
     )
-    p.add_argument("--ms-max", type=float, metavar="X", help="constraint: Ms <= X on the Nyquist")
+    p.add_argument("--ms-max", type=A.number(1.0, lo_open=True), metavar="X",
+                   help="constraint: Ms <= X on the Nyquist (> 1)")
     p.add_argument(
-        "--delay-margin", type=float, metavar="Y", help="constraint: delay margin >= Y [s]"
+        "--delay-margin", type=A.nonneg, metavar="Y", help="constraint: delay margin >= Y [s]"
     )
     p.add_argument(
         "--decay-min",
-        type=float,
+        type=A.finite,
         metavar="S",
         help="with --objective robust: constraint abscissa <= -S [1/s]",
     )
@@ -61,17 +63,21 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--within",
-        type=float,
+        type=A.number(1.0, lo_open=True),
         metavar="F",
         help="every free parameter within a factor F of the scenario's value",
     )
-    p.add_argument("--starts", type=int, default=4, help="number of starts (default 4)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the random starts (default 1)")
+    p.add_argument("--starts", type=A.integer(1, 1000), default=4,
+                   help="number of starts (default 4)")
+    p.add_argument("--seed", type=A.integer(0, 2**32 - 1), default=1,
+                   help="seed of the random starts (default 1)")
     p.add_argument(
-        "--spread", type=float, default=3.0, help="random starts within this factor (default 3)"
+        "--spread", type=A.number(1.0, lo_open=True), default=3.0,
+        help="random starts within this factor (> 1, default 3)",
     )
-    p.add_argument("--workers", type=int, help="processes (default: the machine's cores)")
-    p.add_argument("--out", metavar="FILE", help="write the designed scenario here")
+    p.add_argument("--workers", type=A.integer(1, 1024),
+                   help="processes (default: the machine's cores)")
+    p.add_argument("--out", type=A.output, metavar="FILE", help="write the designed scenario here")
     p.add_argument("--json", action="store_true", help="print JSON (with the iterate history)")
     p.set_defaults(func=run)
 
@@ -102,10 +108,10 @@ def run(args: argparse.Namespace) -> int:
     from ..design import design, write_design
     from ..scenario import load
 
-    if args.workers is not None and args.workers < 1:
-        raise ScenarioError("--workers", "an integer >= 1", args.workers)
-    if args.out is not None and not Path(args.out).parent.resolve().is_dir():
-        raise ScenarioError("--out", "a path in an existing directory", args.out)
+    if args.out is not None:
+        from ..output import check_output
+
+        check_output(args.out, "--out")  # before the work, not after
     sc = load(args.scenario)
     d = design(
         sc,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from . import _args as A
+
 __all__ = ["add_subparser"]
 
 
@@ -18,7 +20,8 @@ def add_subparser(subparsers) -> None:
         "See docs/lcm.md.",
     )
     p.add_argument("log", metavar="LOG")
-    p.add_argument("--mcap", required=True, metavar="OUT.mcap", help="the MCAP file to write")
+    p.add_argument("--mcap", type=A.output, required=True, metavar="OUT.mcap",
+                   help="the MCAP file to write (beside it, renamed when complete)")
     p.add_argument("--scenario", default=None, metavar="FILE",
                    help="the run's scenario: its sampled-data roots go into the metadata")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"),

@@ -41,7 +41,6 @@ def add_subparser(subparsers) -> None:
 def _run(args: argparse.Namespace) -> int:
     from ..record import identify_log, read_log
 
-    A.input_file("LOG", args.log)
     data = read_log(args.log, args.channel)
     res = identify_log(data, args.field, order=args.order, band=args.band,
                        t_start=args.t_start, skip=args.skip, stride=args.stride)

@@ -63,11 +63,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..budget import limit, parse_size
     from ..models import closed_loop
     from ..scenario import load
     from ..spectrum import rightmost_roots
-
-    from ..budget import limit, parse_size
 
     cap = None if args.memory_budget is None else parse_size(args.memory_budget, "--memory-budget")
     sc = load(args.file)

@@ -13,12 +13,18 @@ Charts (D-subdivision):
   form is used (docs/papers-errata.md).
 
 Each chart is a :class:`Chart`: the D-curves, a grid of root counts, and the connected regions of
-equal count; :func:`write_chart` writes it as PNG (stable regions shaded) and CSV.
+equal count. The regions are drawn on a finer raster whose borders are the D-curves themselves
+(:class:`RegionMap`): the root count is constant between D-curves, so one count per piece of the
+plane cut out by the curves, checked against every grid point inside it, colours it exactly; a
+piece whose grid points disagree (a D-curve missing from the list) keeps the grid's own counts.
+:func:`draw_chart` draws a chart on a matplotlib axes; :func:`write_chart` writes it as PNG
+(stable regions shaded) and CSV.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,8 +41,12 @@ from .validate import positive
 __all__ = [
     "DCurve",
     "Region",
+    "RegionMap",
     "Chart",
+    "build_chart",
+    "draw_chart",
     "label_regions",
+    "region_map",
     "KpMax",
     "HopfPoint",
     "pid_tdf_omega1",
@@ -73,16 +83,45 @@ class DCurve:
 
 @dataclass(frozen=True)
 class Region:
-    """A connected set of grid cells with the same root count."""
+    """A connected set of equal root count; ids run 1, 2, … from the largest region down.
+
+    ``cells`` is the number of chart grid points inside it, ``area`` its fraction of the
+    chart's area (on the region raster), (x, y) its most interior point."""
 
     id: int
     count: int
     cells: int
-    x: float  # representative point (a cell centre inside the region)
+    x: float  # representative point, as far from the region's border as the raster allows
     y: float
+    area: float = 0.0
 
     def to_dict(self) -> dict:
-        return {"id": self.id, "count": self.count, "cells": self.cells, "x": self.x, "y": self.y}
+        return {
+            "id": self.id,
+            "count": self.count,
+            "cells": self.cells,
+            "area": self.area,
+            "x": self.x,
+            "y": self.y,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class RegionMap:
+    """Root counts on a raster finer than the grid, with borders on the D-curves.
+
+    ``counts[j, i]`` is the count at pixel centre (x[i], y[j]); ``ids`` the region id there;
+    ``evaluated`` how many pieces cut out by the curves were counted at an interior point of
+    their own (the others take the count of the grid points inside them), ``fallback`` how many
+    pieces keep the grid's counts because their grid points disagree."""
+
+    x: np.ndarray
+    y: np.ndarray
+    counts: np.ndarray
+    ids: np.ndarray
+    regions: list[Region] = field(default_factory=list)
+    evaluated: int = 0
+    fallback: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +129,7 @@ class Chart:
     """A D-subdivision chart: root counts on a grid, the D-curves and the counted regions.
 
     ``counts[j, i]`` is the count at (x[i], y[j]); -1 marks a grid point on a D-curve.
+    ``raster`` (when built by :func:`build_chart`) holds the counts between the curves.
     """
 
     name: str
@@ -103,9 +143,13 @@ class Chart:
     region_ids: np.ndarray
     marks: dict[str, tuple[float, float]] = field(default_factory=dict)
     count_meaning: str = "roots with Re s > 0"
+    raster: RegionMap | None = None
 
     @property
     def stable_fraction(self) -> float:
+        """Fraction of the chart's area with no root right of the line (raster when present)."""
+        if self.raster is not None:
+            return float(np.mean(self.raster.counts == 0))
         return float(np.mean(self.counts == 0))
 
     def summary(self) -> dict:
@@ -130,27 +174,320 @@ class Chart:
         }
 
 
-def label_regions(
-    x: np.ndarray, y: np.ndarray, counts: np.ndarray
+def _regions_of(
+    counts: np.ndarray, x: np.ndarray, y: np.ndarray, interior: np.ndarray | None = None
 ) -> tuple[list[Region], np.ndarray]:
-    """Connected components (4-neighbour) of equal root count, boundary cells (-1) excluded.
-
-    Returns the regions and the grid of region ids (0 on boundary cells)."""
+    """Connected components (4-neighbour) of equal count on a grid, negative counts excluded,
+    numbered 1, 2, … by decreasing size; (x, y) of each is its pixel farthest from its border
+    (``interior``: a distance map; by default each region's own distance transform)."""
     from scipy import ndimage
 
-    regions: list[Region] = []
-    ids = np.zeros(counts.shape, dtype=int)
+    comps: list[tuple[int, int, np.ndarray]] = []
     for value in sorted(set(np.unique(counts).tolist()) - {-1, -2}):
         lab, nlab = ndimage.label(counts == value)
         for k in range(1, nlab + 1):
             mask = lab == k
-            cells = np.argwhere(mask)
-            cy, cx = cells.mean(axis=0)
-            j, i = cells[np.argmin((cells[:, 0] - cy) ** 2 + (cells[:, 1] - cx) ** 2)]
-            rid = len(regions) + 1
-            ids[mask] = rid
-            regions.append(Region(rid, int(value), int(cells.shape[0]), float(x[i]), float(y[j])))
+            comps.append((int(mask.sum()), int(value), mask))
+    comps.sort(key=lambda c: -c[0])
+    ids = np.zeros(counts.shape, dtype=int)
+    regions: list[Region] = []
+    total = counts.size
+    for rid, (size, value, mask) in enumerate(comps, start=1):
+        ids[mask] = rid
+        dist = interior if interior is not None else ndimage.distance_transform_edt(mask)
+        j, i = np.unravel_index(int(np.argmax(np.where(mask, dist, -1.0))), mask.shape)
+        regions.append(Region(rid, value, size, float(x[i]), float(y[j]), size / total))
     return regions, ids
+
+
+def label_regions(
+    x: np.ndarray, y: np.ndarray, counts: np.ndarray
+) -> tuple[list[Region], np.ndarray]:
+    """Connected components (4-neighbour) of equal root count on the grid, boundary cells (-1)
+    excluded, numbered 1, 2, … from the largest.
+
+    Returns the regions and the grid of region ids (0 on boundary cells)."""
+    return _regions_of(counts, x, y)
+
+
+def _curve_pixels(curves: list[DCurve], xf: np.ndarray, yf: np.ndarray) -> np.ndarray:
+    """The raster pixels the D-curves pass through, as an 8-connected trace per curve.
+
+    Each polyline segment is clipped to the raster (Liang–Barsky) and sampled every half pixel,
+    so consecutive samples round to pixels at most one apart in each direction: the trace has
+    no gap a 4-connected region could leak through."""
+    nx, ny = xf.size, yf.size
+    dx, dy = (xf[-1] - xf[0]) / (nx - 1), (yf[-1] - yf[0]) / (ny - 1)
+    hit = np.zeros((ny, nx), dtype=bool)
+    lo_u, hi_u, lo_v, hi_v = -0.5, nx - 0.5, -0.5, ny - 0.5
+    for cv in curves:
+        u = (np.asarray(cv.x, dtype=float) - xf[0]) / dx
+        v = (np.asarray(cv.y, dtype=float) - yf[0]) / dy
+        if u.size < 2:
+            continue
+        u0, u1, v0, v1 = u[:-1], u[1:], v[:-1], v[1:]
+        ok = np.isfinite(u0) & np.isfinite(u1) & np.isfinite(v0) & np.isfinite(v1)
+        u0, u1, v0, v1 = u0[ok], u1[ok], v0[ok], v1[ok]
+        du, dv = u1 - u0, v1 - v0
+        t0, t1 = np.zeros(u0.size), np.ones(u0.size)
+        keep = np.ones(u0.size, dtype=bool)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for pp, qq in ((-du, u0 - lo_u), (du, hi_u - u0), (-dv, v0 - lo_v), (dv, hi_v - v0)):
+                par = pp == 0
+                keep &= ~(par & (qq < 0))
+                r = np.where(par, 0.0, qq / np.where(par, 1.0, pp))
+                t0 = np.where(~par & (pp < 0), np.maximum(t0, r), t0)
+                t1 = np.where(~par & (pp > 0), np.minimum(t1, r), t1)
+        keep &= t0 <= t1
+        if not np.any(keep):
+            continue
+        u0, du, v0, dv, t0, t1 = u0[keep], du[keep], v0[keep], dv[keep], t0[keep], t1[keep]
+        m = np.ceil(np.maximum(np.abs(du), np.abs(dv)) * (t1 - t0) / 0.5).astype(int) + 1
+        seg = np.repeat(np.arange(m.size), m)
+        step = np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m)
+        t = t0[seg] + (t1 - t0)[seg] * step / np.maximum(m[seg] - 1, 1)
+        iu = np.clip(np.rint(u0[seg] + t * du[seg]).astype(int), 0, nx - 1)
+        iv = np.clip(np.rint(v0[seg] + t * dv[seg]).astype(int), 0, ny - 1)
+        hit[iv, iu] = True
+    return hit
+
+
+def _nearest_index(points: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Index of the nearest entry of the evenly spaced ``axis`` for each of ``points``."""
+    k = np.rint((points - axis[0]) / (axis[-1] - axis[0]) * (axis.size - 1)).astype(int)
+    return np.clip(k, 0, axis.size - 1)
+
+
+RASTER_SIZE = 1201  # pixels per axis of the region raster: finer than a 2x figure's axes
+
+
+def region_map(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    counts: np.ndarray,
+    curves: list[DCurve],
+    count_at: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    size: int | None = None,
+) -> RegionMap:
+    """Counts between the D-curves on a raster (see the module docstring).
+
+    The plane minus the curves falls into pieces; each piece is counted once at its most
+    interior pixel (``count_at(x, y)`` on arrays of points) and checked against the grid points
+    inside it (those at least two pixels from a curve); a piece whose grid points disagree with
+    each other or with that count keeps the grid's counts, pixel by nearest grid point. Pixels
+    on a curve take the count of the nearest pixel off it."""
+    from scipy import ndimage
+
+    nf = size or RASTER_SIZE
+    xf = np.linspace(xs[0], xs[-1], nf)
+    yf = np.linspace(ys[0], ys[-1], nf)
+    on_curve = _curve_pixels(curves, xf, yf)
+    free = ~on_curve
+    pieces, npieces = ndimage.label(free)
+    dist = ndimage.distance_transform_edt(free) if np.any(on_curve) else np.full(free.shape, 1e9)
+    idx = np.arange(1, npieces + 1)
+    centres = ndimage.maximum_position(dist, pieces, idx) if npieces else []
+    if npieces:
+        cj = np.array([c[0] for c in centres], dtype=int)
+        ci = np.array([c[1] for c in centres], dtype=int)
+        direct = np.asarray(count_at(xf[ci], yf[cj]), dtype=int)
+    else:
+        direct = np.zeros(0, dtype=int)
+    # the grid point nearest each pixel, and the grid's own counts with on-curve points filled
+    gi, gj = _nearest_index(xf, xs), _nearest_index(yf, ys)
+    grid = counts.copy()
+    bad = grid < 0
+    if np.any(bad) and not np.all(bad):
+        _, (bj, bi) = ndimage.distance_transform_edt(bad, return_indices=True)
+        grid = grid[bj, bi]
+    # grid points inside each piece, away from the curves
+    pi, pj = _nearest_index(xs, xf), _nearest_index(ys, yf)
+    PJ, PI = np.meshgrid(pj, pi, indexing="ij")
+    vote_ok = (counts >= 0) & (dist[PJ, PI] >= 2.0) & free[PJ, PI]
+    vp, vc = pieces[PJ, PI][vote_ok], counts[vote_ok]
+    piece_count = np.zeros(npieces + 1, dtype=int)
+    piece_count[1:] = direct
+    fallback = np.zeros(npieces + 1, dtype=bool)
+    fallback[1:] = direct < 0
+    if vp.size:
+        lo = np.full(npieces + 1, np.iinfo(int).max)
+        hi = np.full(npieces + 1, np.iinfo(int).min)
+        np.minimum.at(lo, vp, vc)
+        np.maximum.at(hi, vp, vc)
+        voted = lo <= hi
+        fallback |= voted & ((lo != hi) | (lo != piece_count))
+    fallback[0] = False
+    fine = piece_count[pieces]
+    fb = fallback[pieces] & free
+    if np.any(fb):
+        fine = np.where(fb, grid[gj[:, None], gi[None, :]], fine)
+    if np.any(on_curve) and np.any(free):
+        _, (nj, ni) = ndimage.distance_transform_edt(on_curve, return_indices=True)
+        fine = fine[nj, ni]
+    elif not np.any(free):
+        fine = grid[gj[:, None], gi[None, :]]
+    # regions: equal count, connected, the representative point away from every border
+    border = np.zeros(fine.shape, dtype=bool)
+    border[:-1, :] |= fine[:-1, :] != fine[1:, :]
+    border[1:, :] |= fine[:-1, :] != fine[1:, :]
+    border[:, :-1] |= fine[:, :-1] != fine[:, 1:]
+    border[:, 1:] |= fine[:, :-1] != fine[:, 1:]
+    border[[0, -1], :] = True
+    border[:, [0, -1]] = True
+    inner = ndimage.distance_transform_edt(~border)
+    regions, ids = _regions_of(fine, xf, yf, inner)
+    return RegionMap(
+        xf,
+        yf,
+        fine,
+        ids,
+        regions,
+        evaluated=int(npieces - np.count_nonzero(fallback[1:])),
+        fallback=int(np.count_nonzero(fallback[1:])),
+    )
+
+
+def build_chart(
+    name: str,
+    x_label: str,
+    y_label: str,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    build: Callable[[np.ndarray, np.ndarray], tuple[list[np.ndarray], list[np.ndarray | float]]],
+    curves: list[DCurve],
+    c: float,
+    progress: bool = False,
+    marks: dict[str, tuple[float, float]] | None = None,
+    count_meaning: str = "roots with Re s > 0",
+) -> Chart:
+    """Count roots right of Re s = c on the grid xs × ys (``build(x, y)`` gives the
+    quasi-polynomials' coefficients and delays at arrays of points), then the region raster
+    between ``curves`` and the regions on it."""
+    XX, YY = np.meshgrid(xs, ys, indexing="xy")
+    coeffs, taus = build(XX.reshape(-1), YY.reshape(-1))
+    bar = progress_bar(XX.size, progress, name)
+    try:
+        counts = count_roots_batch(coeffs, taus, c, progress=bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
+    counts = counts.reshape(XX.shape)
+
+    def count_at(px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        cf, tf = build(px, py)
+        return count_roots_batch(cf, tf, c)
+
+    raster = region_map(xs, ys, counts, curves, count_at)
+    # region ids at the grid points (0 on a D-curve); cells = grid points in each region
+    pi = _nearest_index(xs, raster.x)
+    pj = _nearest_index(ys, raster.y)
+    ids = np.where(counts < 0, 0, raster.ids[np.ix_(pj, pi)])
+    cells = np.bincount(ids.reshape(-1), minlength=len(raster.regions) + 1)
+    regions = [dataclasses.replace(r, cells=int(cells[r.id])) for r in raster.regions]
+    return Chart(
+        name,
+        x_label,
+        y_label,
+        xs,
+        ys,
+        counts,
+        curves,
+        regions,
+        ids,
+        dict(marks or {}),
+        count_meaning,
+        raster,
+    )
+
+
+STABLE_COLOR = "#9fd89f"
+FIGURE_DPI = 200  # twice the 100 dpi of a standard screen: sharp on a high-density display
+
+
+def _count_colors(cmax: int) -> list:
+    """Stable green, then greys darkening with the root count."""
+    from matplotlib import colormaps
+
+    greys = colormaps["Greys"](np.linspace(0.12, 0.62, max(cmax, 1)))
+    return [STABLE_COLOR] + [tuple(g) for g in greys[:cmax]]
+
+
+def draw_chart(ax, chart: Chart, *, legend: bool = True, min_area: float = 0.004) -> None:
+    """Draw a chart on ``ax``: regions coloured by root count (stable green), the count written
+    in every region of at least ``min_area`` of the plot, the D-curves and the marks.
+
+    The regions come from the chart's raster (borders on the D-curves); a chart without one is
+    drawn from its grid, on-curve points taking the nearest grid point's count."""
+    from matplotlib.colors import ListedColormap
+    from scipy import ndimage
+
+    if chart.raster is not None:
+        gx, gy, counts = chart.raster.x, chart.raster.y, chart.raster.counts
+        regions = chart.raster.regions
+    else:
+        gx, gy, counts = chart.x, chart.y, chart.counts.copy()
+        bad = counts < 0
+        if np.any(bad) and not np.all(bad):
+            _, (bj, bi) = ndimage.distance_transform_edt(bad, return_indices=True)
+            counts = counts[bj, bi]
+        regions = chart.regions
+    cmax = int(max(1, np.max(counts)))
+    dx = (gx[-1] - gx[0]) / max(gx.size - 1, 1)
+    dy = (gy[-1] - gy[0]) / max(gy.size - 1, 1)
+    ax.imshow(
+        np.ma.masked_less(counts, 0),
+        origin="lower",
+        extent=(gx[0] - dx / 2, gx[-1] + dx / 2, gy[0] - dy / 2, gy[-1] + dy / 2),
+        aspect="auto",
+        interpolation="nearest",
+        cmap=ListedColormap(_count_colors(cmax)),
+        vmin=-0.5,
+        vmax=cmax + 0.5,
+    )
+    xlo, xhi, ylo, yhi = chart.x[0], chart.x[-1], chart.y[0], chart.y[-1]
+    colors = ["C0", "C1", "C4", "C5", "C6", "C8", "C9", "C2"]
+    for k, cv in enumerate(chart.curves):
+        xs, ys = cv.x.astype(float).copy(), cv.y.astype(float).copy()
+        off = (
+            (xs < xlo - (xhi - xlo))
+            | (xs > xhi + (xhi - xlo))
+            | (ys < ylo - (yhi - ylo))
+            | (ys > yhi + (yhi - ylo))
+        )
+        xs[off] = np.nan
+        ys[off] = np.nan
+        inside = (xs >= xlo) & (xs <= xhi) & (ys >= ylo) & (ys <= yhi)
+        if not np.any(inside):
+            continue
+        ax.plot(xs, ys, lw=1.0, color=colors[k % len(colors)], label=cv.label)
+    for r in regions:
+        if r.area >= min_area or (chart.raster is None and r.cells >= min_area * counts.size):
+            ax.text(
+                r.x,
+                r.y,
+                str(r.count),
+                ha="center",
+                va="center",
+                fontsize=9,
+                weight="bold" if r.count == 0 else None,
+            )
+    for k, (name, (mx, my)) in enumerate(chart.marks.items()):
+        ax.plot([mx], [my], "o", color="red", ms=5)
+        # alternate above / below so neighbouring marks' names do not run into each other
+        ax.annotate(
+            name,
+            (mx, my),
+            textcoords="offset points",
+            xytext=(5, 5 if k % 2 == 0 else -12),
+            fontsize=8,
+            color="red",
+        )
+    ax.set_xlim(xlo, xhi)
+    ax.set_ylim(ylo, yhi)
+    ax.set_xlabel(chart.x_label)
+    ax.set_ylabel(chart.y_label)
+    if legend:
+        ax.legend(fontsize=7, loc="best", framealpha=0.85)
 
 
 def write_chart(chart: Chart, out_dir: str | Path) -> dict[str, str]:
@@ -160,7 +497,6 @@ def write_chart(chart: Chart, out_dir: str | Path) -> dict[str, str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,98 +520,13 @@ def write_chart(chart: Chart, out_dir: str | Path) -> dict[str, str]:
                 if np.isfinite(xv) and np.isfinite(yv):
                     w.writerow([cv.label, f"{om:.10g}", f"{xv:.10g}", f"{yv:.10g}"])
 
-    fig, ax = plt.subplots(figsize=(7, 5.2), dpi=120)
-    stable = (chart.counts == 0).astype(float)
-    ax.pcolormesh(
-        chart.x,
-        chart.y,
-        stable,
-        shading="nearest",
-        cmap=ListedColormap(["white", "#9fd89f"]),
-        vmin=0,
-        vmax=1,
-    )
-    xlo, xhi, ylo, yhi = chart.x[0], chart.x[-1], chart.y[0], chart.y[-1]
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, cv in enumerate(chart.curves):
-        xs, ys = cv.x.astype(float).copy(), cv.y.astype(float).copy()
-        off = (
-            (xs < xlo - (xhi - xlo))
-            | (xs > xhi + (xhi - xlo))
-            | (ys < ylo - (yhi - ylo))
-            | (ys > yhi + (yhi - ylo))
-        )
-        xs[off] = np.nan
-        ys[off] = np.nan
-        inside = (xs >= xlo) & (xs <= xhi) & (ys >= ylo) & (ys <= yhi)
-        if not np.any(inside):
-            continue
-        ax.plot(xs, ys, lw=1.0, color=colors[k % len(colors)], label=cv.label)
-    total = chart.counts.size
-    for r in chart.regions:
-        if r.cells >= 0.004 * total:
-            ax.text(
-                r.x,
-                r.y,
-                str(r.count),
-                ha="center",
-                va="center",
-                fontsize=9,
-                weight="bold" if r.count == 0 else None,
-            )
-    for name, (mx, my) in chart.marks.items():
-        ax.plot([mx], [my], "o", color="red", ms=5)
-        ax.annotate(
-            name, (mx, my), textcoords="offset points", xytext=(5, 5), fontsize=8, color="red"
-        )
-    ax.set_xlim(xlo, xhi)
-    ax.set_ylim(ylo, yhi)
-    ax.set_xlabel(chart.x_label)
-    ax.set_ylabel(chart.y_label)
+    fig, ax = plt.subplots(figsize=(7, 5.2))
+    draw_chart(ax, chart)
     ax.set_title(f"{chart.name}: numbers = {chart.count_meaning}; stable shaded", fontsize=9)
-    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    fig.savefig(paths["png"])
+    fig.savefig(paths["png"], dpi=FIGURE_DPI)
     plt.close(fig)
     return paths
-
-
-def _grid_chart(
-    name: str,
-    x_label: str,
-    y_label: str,
-    xs: np.ndarray,
-    ys: np.ndarray,
-    build: Callable[[np.ndarray, np.ndarray], tuple[list[np.ndarray], list[np.ndarray | float]]],
-    curves: list[DCurve],
-    c: float,
-    progress: bool,
-    marks: dict[str, tuple[float, float]] | None = None,
-    count_meaning: str = "roots with Re s > 0",
-) -> Chart:
-    XX, YY = np.meshgrid(xs, ys, indexing="xy")
-    coeffs, taus = build(XX.reshape(-1), YY.reshape(-1))
-    bar = progress_bar(XX.size, progress, name)
-    try:
-        counts = count_roots_batch(coeffs, taus, c, progress=bar.update if bar else None)
-    finally:
-        if bar:
-            bar.close()
-    counts = counts.reshape(XX.shape)
-    regions, ids = label_regions(xs, ys, counts)
-    return Chart(
-        name,
-        x_label,
-        y_label,
-        xs,
-        ys,
-        counts,
-        curves,
-        regions,
-        ids,
-        dict(marks or {}),
-        count_meaning,
-    )
 
 
 # ------------------------------------------ PD on the two-mass arm (Szaksz & Stepan 2021)
@@ -356,7 +607,7 @@ def pd_chart(
     curves = pd_d_curves(alpha, mu, omega_max=wmax, kd_range=kd_range)
     km = pd_kp_max(alpha, mu) if kp_max is True else (kp_max or None)
     marks = {"kp_max": (km.kp, km.kd)} if km is not None else {}
-    return _grid_chart(
+    return build_chart(
         f"pd_alpha{alpha:g}_mu{mu:g}",
         "kp",
         "kd",
@@ -679,7 +930,7 @@ def pid_tdf_chart(
         return [c0, c1], [0.0, T]
 
     curves = pid_tdf_d_curves(plant, T_range[1], K0_range)
-    return _grid_chart(
+    return build_chart(
         f"pid_tdf_zeta{plant.zeta:g}_ki{plant.ki:g}",
         "T",
         "K0",

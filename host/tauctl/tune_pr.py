@@ -40,13 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from .charts import Chart, DCurve, label_regions
+from .charts import Chart, DCurve, build_chart
 from .errors import ModelError
-from .progress import progress_bar
 from .rootcount import (
     QuasiPolynomial,
     check_grid,
-    count_roots_batch,
     count_roots_right,
     real_coefficients,
 )
@@ -468,29 +466,21 @@ def pr_chart(
     q = real_coefficients(q, "q")
     taus = np.linspace(tau_range[0], tau_range[1], n)
     krs = np.linspace(kr_range[0], kr_range[1], n)
-    TT, KK = np.meshgrid(taus, krs, indexing="xy")
-    npts = TT.size
-    c0 = np.broadcast_to(p, (npts, p.size))
-    c1 = KK.reshape(-1, 1) * q[None, :]
-    bar = progress_bar(npts, progress, f"PR chart sigma={sigma:g}")
-    counts = count_roots_batch(
-        [c0, c1], [0.0, TT.reshape(-1)], -sigma, progress=bar.update if bar else None
-    )
-    if bar:
-        bar.close()
-    counts = counts.reshape(TT.shape)
+
+    def build(tau: np.ndarray, kr: np.ndarray):
+        return [np.broadcast_to(p, (tau.size, p.size)), kr[:, None] * q[None, :]], [0.0, tau]
+
     curves = [c for c in sigma_boundaries(p, q, sigma, tau_range[1]) if c.y.size]
-    regions, ids = label_regions(taus, krs, counts)
-    return Chart(
-        name=f"pr_sigma{sigma:g}",
-        x_label="tau [s]",
-        y_label="kr",
-        x=taus,
-        y=krs,
-        counts=counts,
-        curves=curves,
-        regions=regions,
-        region_ids=ids,
-        marks=dict(marks or {}),
-        count_meaning=f"roots with Re s > -{sigma:g}",
+    return build_chart(
+        f"pr_sigma{sigma:g}",
+        "tau [s]",
+        "kr",
+        taus,
+        krs,
+        build,
+        curves,
+        -sigma,
+        progress,
+        marks,
+        f"roots with Re s > -{sigma:g}",
     )

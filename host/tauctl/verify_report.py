@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .charts import draw_chart  # noqa: E402
 from .report import Report  # noqa: E402
 from .verify import BOUND_FACTOR, ROOT_RTOL, SETTLING_RTOL, ScenarioVerdict  # noqa: E402
 
@@ -139,24 +140,10 @@ def _scenario_section(r: Report, v: ScenarioVerdict, d: Path) -> None:
     if "chart" in tr:
         ch, op = tr["chart"]
         fig, ax = plt.subplots(figsize=(6, 4))
-        counts = np.where(ch.counts < 0, np.nan, ch.counts)
-        mesh = ax.pcolormesh(ch.x, ch.y, counts, shading="nearest", cmap="Greys", vmin=0, vmax=6)
-        ax.contourf(
-            ch.x,
-            ch.y,
-            (ch.counts == 0).astype(float),
-            levels=[0.5, 1.5],
-            colors=["#9fd89f"],
-            alpha=0.8,
-        )
-        for cv in ch.curves:
-            ax.plot(cv.x, cv.y, lw=0.6, color="C0")
+        draw_chart(ax, ch, legend=False)
         ax.plot(*op, "r*", ms=12, label="operating point")
-        ax.set_xlim(ch.x[0], ch.x[-1])
-        ax.set_ylim(ch.y[0], ch.y[-1])
         ax.set_xlabel(ch.x_label + " (dimensionless)")
         ax.set_ylabel(ch.y_label + " (dimensionless)")
-        fig.colorbar(mesh, ax=ax, label=ch.count_meaning)
         ax.legend(fontsize=8, loc="upper right")
         ax.set_title(f"{v.name}: D-subdivision, stable region shaded", fontsize=9)
         path = d / f"{v.name}-chart.png"

@@ -4,6 +4,7 @@ LuGre motion stage (Gupta, Wang & Barry 2020), with root counts checked by the s
 import csv
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from tauctl.charts import (
 )
 from tauctl.cli import main
 from tauctl.errors import ModelError
-from tauctl.rootcount import QuasiPolynomial, count_roots_batch, count_roots_right
+from tauctl.rootcount import OnBoundary, QuasiPolynomial, count_roots_batch, count_roots_right
 from tauctl.spectrum import rightmost_roots
 
 
@@ -215,3 +216,52 @@ def test_cli_chart(tmp_path, capsys):
     assert (tmp_path / "pid_tdf_zeta0.2_ki0.1.png").exists()
     assert main(["chart", "pd", "--alpha", "0.5", "--grid", "3", "--out", str(tmp_path)]) == 2
     assert "--grid" in capsys.readouterr().err
+
+
+def test_chart_regions_follow_the_d_curves_and_are_numbered_from_the_largest():
+    # Szaksz-Stepan Fig. 3 (alpha = 0.5, mu = 1): the grid has a column on the static D-curve
+    # kp = 0 (every point there has a root at s = 0, count -1); the raster between the curves
+    # must have a count everywhere, with its borders on the curves, not on the grid cells
+    ch = pd_chart(0.5, 1.0, (-0.25, 1.0), (-0.5, 2.5), n=26, kp_max=False)
+    assert np.any(ch.counts[:, np.argmin(np.abs(ch.x))] == -1)
+    ras = ch.raster
+    assert ras is not None and ras.fallback == 0
+    assert np.all(ras.counts >= 0)
+    # ids 1..n by decreasing area; counts at random raster pixels equal an independent count
+    assert [r.id for r in ch.regions] == list(range(1, len(ch.regions) + 1))
+    areas = [r.area for r in ch.regions]
+    assert areas == sorted(areas, reverse=True) and abs(sum(areas) - 1) < 1e-12
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(40):
+        j, i = rng.integers(0, ras.x.size, size=2)
+        qp = pd_quasipolynomial(ras.x[i], ras.y[j], 0.5, 1.0)
+        try:
+            exact = count_roots_right(qp)
+        except OnBoundary:  # a pixel centre on a D-curve: no count to compare
+            continue
+        # a pixel within 2 raster pixels of a curve may take its neighbour's count
+        dx = ras.x[1] - ras.x[0]
+        near = any(
+            np.nanmin(np.hypot(cv.x - ras.x[i], (cv.y - ras.y[j]) * dx / (ras.y[1] - ras.y[0])))
+            < 2 * dx
+            for cv in ch.curves
+        )
+        if not near:
+            assert ras.counts[j, i] == exact, (ras.x[i], ras.y[j])
+            checked += 1
+    assert checked >= 30
+    # the stable region sits right of kp = 0 up to the first raster column, not a cell later
+    k0 = int(np.argmin(np.abs(ras.x - 0.01)))
+    jj = int(np.argmin(np.abs(ras.y - 0.8)))
+    assert ras.counts[jj, k0] == 0
+    stable = [r for r in ch.regions if r.count == 0]
+    assert len(stable) == 1 and 0 < stable[0].x < 0.42
+
+
+def test_chart_text_lists_consecutive_region_ids(tmp_path, capsys):
+    rc = main(["chart", "pd", "--alpha", "0.5", "--grid", "21", "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    ids = [int(m.group(1)) for m in re.finditer(r"^  region (\d+):", out, re.M)]
+    assert ids and ids == list(range(1, len(ids) + 1))

@@ -12,6 +12,7 @@ from . import _args as A
 __all__ = ["add_subparser"]
 
 GRID = A.integer(8, 2000)
+_MIN_AREA = 0.001  # regions listed in the text output: at least 0.1 % of the chart
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -175,7 +176,7 @@ def _pid_tdf_chart(args, plant, T_range, n) -> int:
     from ..charts import pid_tdf_chart, pid_tdf_hopf, pid_tdf_omega1, write_chart
 
     hopf = pid_tdf_hopf(args.K0, plant, T_max=T_range[1])
-    marks = {f"Hopf n={h.n}": (h.T, args.K0) for h in hopf[:4]}
+    marks = {f"Hopf T={h.T:.4g}": (h.T, args.K0) for h in hopf[:4]}
     ch = pid_tdf_chart(
         plant,
         T_range,
@@ -200,13 +201,22 @@ def _print(out: dict, as_json: bool) -> None:
     if as_json:
         print(json.dumps(out, indent=2))
         return
-    print(f"{out['name']}: stable fraction of the grid {out['stable_fraction']:.3f}")
-    for r in out["regions"]:
-        if r["cells"] >= 4:
-            print(
-                f"  region {r['id']}: {r['count']} roots right of the line, {r['cells']} cells, "
-                f"e.g. ({r['x']:.4g}, {r['y']:.4g})"
-            )
+    print(f"{out['name']}: stable fraction of the chart {out['stable_fraction']:.3f}")
+    # regions are numbered from the largest down, so the listed ones are 1..k
+    shown = [r for r in out["regions"] if r["area"] >= _MIN_AREA]
+    for r in shown:
+        print(
+            f"  region {r['id']}: {r['count']} roots right of the line, "
+            f"{100 * r['area']:.1f} % of the chart, e.g. ({r['x']:.4g}, {r['y']:.4g})"
+        )
+    if len(shown) < len(out["regions"]):
+        rest = out["regions"][len(shown) :]
+        print(
+            f"  regions {rest[0]['id']}-{rest[-1]['id']}: slivers under {100 * _MIN_AREA:g} % "
+            "of the chart each (in the JSON and the grid CSV)"
+            if len(rest) > 1
+            else f"  region {rest[0]['id']}: a sliver under {100 * _MIN_AREA:g} % of the chart"
+        )
     if out.get("kp_max"):
         k = out["kp_max"]
         print(

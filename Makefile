@@ -86,6 +86,7 @@ help:
 ## setup: install Debian packages and the .venv, build what the host loads (idempotent; fast when present)
 setup: $(SETUP_STAMP) host-native
 $(SETUP_STAMP): scripts/setup.sh pyproject.toml
+	@echo "setup: Debian packages and the .venv (scripts/setup.sh)"
 	$(Q)./scripts/setup.sh
 	@mkdir -p $(@D) && touch $@
 
@@ -93,6 +94,7 @@ $(SETUP_STAMP): scripts/setup.sh pyproject.toml
 HOST_NATIVE := $(BUILD)/native/libtausim.so $(DRIVER_LCM) $(CAN_DRIVER) $(LCM_GEN_PY_STAMP)
 ## host-native: the simulator library, the simulated drivers and the LCM bindings that tauctl loads
 host-native: $(SETUP_STAMP)
+	@echo "setup: what tauctl loads, built if out of date: simulator library, LCM and CAN drivers, LCM bindings"
 	$(Q)$(MAKE) -s --no-print-directory $(HOST_NATIVE)
 
 gen-c: $(GEN_C)

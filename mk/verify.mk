@@ -5,4 +5,5 @@
 
 ## verify: firmware-in-the-loop verification of every shipped scenario, report in build/verify/
 verify: setup
+	@echo "verify: set-up done; tauctl verify over $(words $(wildcard scenarios/*.toml)) scenarios"
 	$(Q)$(PY) -m tauctl verify scenarios/*.toml --report $(BUILD)/verify

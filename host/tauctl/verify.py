@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ __all__ = [
     "Check",
     "ScenarioVerdict",
     "verify_scenario",
+    "expected_text",
     "linear_regime",
     "ROOT_RTOL",
     "SETTLING_RTOL",
@@ -92,6 +94,9 @@ class ScenarioVerdict:
     notes: list[str] = field(default_factory=list)
     figures: list[tuple[Path, str]] = field(default_factory=list)
     wall_s: float = 0.0
+    # what the paper predicts for this design (scenario [verify] expect; "analysis" for a bare
+    # DDE): settle, limit_cycle, unstable, stick_slip or non_robust
+    expect: str = ""
     # kept for plots
     traces: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -133,8 +138,25 @@ class ScenarioVerdict:
             "quantization": self.quantization,
             "checks": [c.as_dict() for c in self.checks],
             "notes": self.notes,
+            "expect": self.expect,
             "wall_s": self.wall_s,
         }
+
+
+_EXPECTED_TEXT = {
+    "settle": "settle",
+    "limit_cycle": "limit cycle",
+    "unstable": "unstable",
+    "stick_slip": "stick-slip",
+    "non_robust": "non-robust",
+    "analysis": "analysis",
+}
+
+
+def expected_text(expect: str) -> str:
+    """A ``[verify] expect`` value as a reader says it: settle, limit cycle, unstable,
+    stick-slip, non-robust (analysis: a bare DDE, nothing simulated)."""
+    return _EXPECTED_TEXT.get(expect, expect or "—")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -277,9 +299,14 @@ def _cluster_mean(center: complex, m: int, pool: list[complex]) -> complex | Non
 
 
 # ----------------------------------------------------------------------------- main
-def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdict:
-    """Run (a)–(e) for one closed-loop scenario; see the module docstring."""
+def verify_scenario(
+    sc: Scenario, *, expect: str | None = None, on_step: Callable[[str], None] | None = None
+) -> ScenarioVerdict:
+    """Run (a)–(e) for one closed-loop scenario; see the module docstring.
+
+    ``on_step(text)``, if given, is called as each long step starts (for progress displays)."""
     t_wall = time.perf_counter()
+    step = on_step or (lambda _text: None)
     prov = ""
     if sc.provenance is not None:
         prov = f"{sc.provenance.paper}, {sc.provenance.where}".strip(", ")
@@ -287,6 +314,8 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     if sc.provenance is not None and sc.provenance.notes:
         v.traces["paper"] = sc.provenance.notes
     if sc.kind != "closed_loop":
+        v.expect = "analysis"
+        step("continuous spectrum")
         dde = models.closed_loop(sc)
         spec = spectrum.rightmost_roots(dde, count=N_ROOTS)
         v.continuous = [r.value for r in spec.roots]
@@ -305,6 +334,8 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
 
     # The one firmware configuration: what the header holds, what the simulator runs and what
     # the sampled model analyses (data flows quantize -> {simulate, sampled}, never back).
+    v.expect = expect or sc.verify.expect
+    step("quantize")
     cfg = quantize(sc)
     v.quantization = {
         "gains": {
@@ -315,6 +346,7 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     }
 
     # (a) continuous, and the rate-equivalent continuous loop for the bound
+    step("continuous spectra")
     spec_c = spectrum.rightmost_roots(models.closed_loop(sc), count=N_ROOTS)
     v.continuous = [r.value for r in spec_c.roots]
     v.continuous_mult = [r.multiplicity for r in spec_c.roots]
@@ -324,6 +356,7 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     v.equivalent = [r.value for r in spec_e.roots]
 
     # (b) sampled, with the firmware's gains and delays
+    step("sampled spectrum")
     spec_s = sampled.sampled_spectrum(sc, cfg, count=N_ROOTS + 4)
     v.sampled = [r.value for r in spec_s.roots]
     samp_all = [r.value for r in spec_s.roots for _ in range(r.multiplicity)]
@@ -353,10 +386,13 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
     v.checks.append(Check("sampled vs continuous (rate-derived bound)", ok, detail))
 
     # (c) the scenario run; (c, d) the linear-regime run, whose dominant roots are identified
+    step("firmware run")
     run = simulate.simulate(sc, cfg)
     lin = linear_regime(sc)
     cfg_lin = quantize(lin)
+    step("linear-regime run")
     lrun = simulate.simulate(lin, cfg_lin)
+    step("identification")
     if lrun.diverged:
         v.checks.append(Check("linear-regime run", False, f"simulation {lrun.status}"))
     else:
@@ -364,13 +400,16 @@ def verify_scenario(sc: Scenario, *, expect: str | None = None) -> ScenarioVerdi
 
     # (e) settling time against the linear prediction of the same response, or the nonlinear
     # behaviour the paper predicts
-    expect = expect or sc.verify.expect
+    expect = v.expect
+    step("settling" if expect in ("settle", "non_robust") else expect.replace("_", " "))
     if expect in ("settle", "non_robust"):
         _settling(v, sc, run, cfg, lin, lrun, cfg_lin)
     else:
-        _nonlinear(v, sc, run, cfg, expect)
+        _nonlinear(v, sc, run, cfg, expect, step)
     if sc.controller.kind == "receptance":
+        step("Nyquist")
         _robustness(v, sc, expect)
+    step("stability chart")
     _chart(v, sc)
     v.traces["run"] = run
     v.traces["lin"] = lrun
@@ -717,7 +756,9 @@ def _sampled_kp_cr(sc: Scenario, cfg: FirmwareConfig, kp_guess: float) -> float:
     return float(brentq(absc, lo, hi, xtol=1e-9 * kp_guess, rtol=1e-12))
 
 
-def _hopf_check(v: ScenarioVerdict, sc: Scenario, run, cfg: FirmwareConfig, t, y) -> None:
+def _hopf_check(
+    v: ScenarioVerdict, sc: Scenario, run, cfg: FirmwareConfig, t, y, step: Callable[[str], None]
+) -> None:
     """Limit-cycle amplitude of the saturated PD against the Hopf analysis (Szaksz–Stepan
     Eqs. 44-49), at the same distance past the critical gain of the loop as implemented."""
     from .hopf import PdPhysical, pd_hopf_amplitude
@@ -751,7 +792,8 @@ def _hopf_check(v: ScenarioVerdict, sc: Scenario, run, cfg: FirmwareConfig, t, y
     v.traces["hopf"] = (a_sim, a_pred)
     # How the gap grows with kp: the same comparison further past the bifurcation.
     sweep = []
-    for f in HOPF_SWEEP:
+    for k, f in enumerate(HOPF_SWEEP, start=1):
+        step(f"Hopf gap vs kp {k}/{len(HOPF_SWEEP)} (Kp/Kp_cr = {f:g})")
         kp = f * kpcr_s
         sc2 = with_controller_params(sc, {"kp": kp})
         cfg2 = quantize(sc2)
@@ -773,13 +815,18 @@ def _hopf_check(v: ScenarioVerdict, sc: Scenario, run, cfg: FirmwareConfig, t, y
 
 
 def _nonlinear(
-    v: ScenarioVerdict, sc: Scenario, run: simulate.SimResult, cfg: FirmwareConfig, expect: str
+    v: ScenarioVerdict,
+    sc: Scenario,
+    run: simulate.SimResult,
+    cfg: FirmwareConfig,
+    expect: str,
+    step: Callable[[str], None],
 ) -> None:
     t, y = _response_signal(sc, run)
     v.traces["y"] = (t, y)
     unstable_pred = any(z.real > 0 for z in v.sampled)
     if expect == "limit_cycle":
-        _hopf_check(v, sc, run, cfg, t, y)
+        _hopf_check(v, sc, run, cfg, t, y, step)
         return
     if expect in ("unstable", "stick_slip"):
         # The paper's unstable side: the equilibrium must be unstable in the sampled model and

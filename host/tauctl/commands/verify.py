@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import TauctlError
+from ..progress import progress_bar, progress_line
 from . import _args as A
 
 __all__ = ["add_subparser"]
@@ -42,13 +43,38 @@ def run(args) -> int:
     t0 = time.perf_counter()
     loaded = [scn.load(path) for path in args.scenarios]  # all-or-nothing validation first
     verdicts = []
-    for sc in loaded:
-        try:
-            verdicts.append(vf.verify_scenario(sc))
-        except TauctlError as exc:
-            v = vf.ScenarioVerdict(sc.name, "")
-            v.checks.append(vf.Check("verify", False, f"error: {exc}"))
+    n = len(loaded)
+    width = max(len(sc.name) for sc in loaded)
+    # one line per scenario as it completes (stderr: stdout is the table or the JSON), under a
+    # bar on a terminal that names the scenario and step under way
+    bar = progress_bar(
+        n,
+        True,
+        "verify",
+        unit="scenario",
+        intro=f"verify: {n} scenario{'s' if n != 1 else ''}, a line as each completes",
+        eta=False,
+    )
+    try:
+        for k, sc in enumerate(loaded, start=1):
+            if bar is not None:
+                bar.set_description(f"verify {sc.name}")
+            on_step = (lambda text: bar.set_postfix_str(text)) if bar is not None else None
+            try:
+                v = vf.verify_scenario(sc, on_step=on_step)
+            except TauctlError as exc:
+                v = vf.ScenarioVerdict(sc.name, "")
+                v.expect = sc.verify.expect if sc.kind == "closed_loop" else "analysis"
+                v.checks.append(vf.Check("verify", False, f"error: {exc}"))
             verdicts.append(v)
+            progress_line(_progress_text(k, n, width, v), bar)
+            if bar is not None:
+                bar.update(1)
+        if args.report and bar is None:
+            progress_line(f"verify: writing the report into {args.report}")
+    finally:
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - t0
     report_paths = None
     if args.report:
@@ -75,10 +101,23 @@ def run(args) -> int:
     return 1 if failed else 0
 
 
+def _progress_text(k: int, n: int, width: int, v) -> str:
+    from .. import verify as vf
+
+    """``[ 3/14] name  pass  settle  4/4 checks  2.1 s``: one scenario's line as it completes."""
+    checks = f"{sum(c.passed for c in v.checks)}/{len(v.checks)} checks"
+    return (
+        f"[{k:>{len(str(n))}}/{n}] {v.name:<{width}}  {'pass' if v.passed else 'FAIL'}  "
+        f"{vf.expected_text(v.expect):<12}  {checks:<11}  {v.wall_s:6.1f} s"
+    )
+
+
 def _print_table(verdicts, wall: float) -> None:
+    from .. import verify as vf
+
     rows = []
     for v in verdicts:
-        dom = v.sampled[0] if v.sampled else (v.continuous[0] if v.continuous else None)
+        dom = v.sampled[0] if v.sampled else None
         ident = v.identified_dominant
         ts = "—"
         if v.settling_sim is not None:
@@ -87,6 +126,7 @@ def _print_table(verdicts, wall: float) -> None:
             (
                 v.name,
                 "pass" if v.passed else "FAIL",
+                vf.expected_text(v.expect),
                 _c(v.continuous[0]) if v.continuous else "—",
                 _c(dom),
                 _c(ident),
@@ -98,19 +138,17 @@ def _print_table(verdicts, wall: float) -> None:
     head = (
         "scenario",
         "result",
-        "continuous s1",
-        "sampled s1",
-        "identified s1",
+        "expected",
+        "continuous s1 [1/s]",
+        "sampled s1 [1/s]",
+        "identified s1 [1/s]",
         "Ts sim/pred [s]",
         "checks",
         "wall [s]",
     )
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
-    print(line)
-    print("  ".join("-" * w for w in widths))
-    for r in rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+    for r in [head, tuple("-" * w for w in widths), *rows]:
+        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
     n_fail = sum(not v.passed for v in verdicts)
     print(f"verify: {len(verdicts) - n_fail} passed, {n_fail} failed  ({wall:.1f} s)")
 

@@ -13,6 +13,7 @@ DEBS=(
   libcmocka-dev                                                       # C unit tests
   clang-14 libclang-rt-14-dev llvm-14                                 # libFuzzer + sanitizers
   liblcm-dev liblcm-bin libglib2.0-dev                                # LCM for C
+  chromium                                                            # the report test renders the HTML report headless
 )
 
 missing=()

@@ -43,6 +43,7 @@ __all__ = [
     "ScenarioVerdict",
     "verify_scenario",
     "expected_text",
+    "output_quantity",
     "linear_regime",
     "ROOT_RTOL",
     "SETTLING_RTOL",
@@ -221,6 +222,22 @@ def _fmt(z: complex | None) -> str:
     return f"{z.real:.5g} {sign} {abs(z.imag):.5g}j"
 
 
+def output_quantity(sc: Scenario) -> tuple[str, str]:
+    """(name, unit) of the judged output (see :func:`_output`), for plots and tables."""
+    model = sc.plant.model
+    unit = "rad" if model in ("flexible_joint", "two_link_arm") else "m"
+    if model == "flexible_joint":
+        name = "h = θ1 + θ2"
+    else:
+        name = simulate.coord_names(model, len(sc.initial.q))[_output_coord(sc)]
+        name = name.replace("theta", "θ")
+        if model == "linear":
+            unit = "SI"
+    if sc.reference.kind == "ramp":
+        name = f"tracking error {name} − r"
+    return name, unit
+
+
 def _response_signal(sc: Scenario, res: simulate.SimResult) -> tuple[np.ndarray, np.ndarray]:
     """(t, y) of the judged coordinate: position, or the tracking error for a ramp."""
     return res.t, _output(sc, lambda name: res.col(name), res.col("ref"))
@@ -335,11 +352,18 @@ def verify_scenario(
     # The one firmware configuration: what the header holds, what the simulator runs and what
     # the sampled model analyses (data flows quantize -> {simulate, sampled}, never back).
     v.expect = expect or sc.verify.expect
+    v.traces["output"] = output_quantity(sc)
     step("quantize")
     cfg = quantize(sc)
     v.quantization = {
         "gains": {
-            k: {"value": g.value, "quantized": g.physical_quantized, "rel_err": g.rel_err}
+            k: {
+                "value": g.value,
+                "quantized": g.physical_quantized,
+                "rel_err": g.rel_err,
+                "physical": g.physical,
+                "unit": g.unit,
+            }
             for k, g in cfg.gains.items()
         },
         "delays": {k: d.to_dict() for k, d in cfg.delays.items()},
@@ -580,6 +604,7 @@ def _settle_pair(v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult, pred
             band, widened = 2 * res_u / span, True
     kw["band"] = band
     out = {"t": t, "y": y, "tp": tp, "yp": yp, "band": band, "widened": widened}
+    out.update({k: kw[k] for k in ("t0", "initial", "final") if k in kw})  # for the report
     out["ts_p"] = identify.settling_time(tp, yp, **kw)
     out["ts_s"] = identify.settling_time(t, y, **kw)
     if ref.kind == "step":
@@ -615,6 +640,7 @@ def _settling(v, sc, run, cfg, lin, lrun, cfg_lin) -> None:
         v.checks.append(Check("linear prediction", False, f"unavailable: {exc}"))
         return
     v.traces["pred"] = (sp["tp"], sp["yp"])
+    v.traces["scenario"] = sp
     v.settling_pred, v.settling_sim = sp["ts_p"], sp["ts_s"]
     v.rise_pred, v.rise_sim = sp.get("tr_p"), sp.get("tr_s")
     saturated = bool(np.any(run.col("status").astype(np.int64) & 0x1))
@@ -660,6 +686,7 @@ def _settling(v, sc, run, cfg, lin, lrun, cfg_lin) -> None:
             return
         which = "linear-regime run"
         v.notes.append("the linear-regime run's settling time is judged instead")
+    v.traces["judged"] = dict(judged, which=which)
     ts_s, ts_p = judged["ts_s"], judged["ts_p"]
     v.settling_sim, v.settling_pred = ts_s, ts_p
     ok = math.isfinite(ts_p) and abs(ts_s - ts_p) <= SETTLING_RTOL * ts_p

@@ -113,10 +113,12 @@ def test_verify_fails_with_exit_1_naming_the_mismatch_on_a_wrong_firmware_delay(
 
 
 def test_verify_writes_markdown_and_html_report(tmp_path, capsys):
-    rc = cli.main(["verify", str(SCN / "araujo2021-tc1-k.toml"), "--report", str(tmp_path / "r")])
+    args = ["verify", str(SCN / "araujo2021-tc1-k.toml"), "--report", str(tmp_path / "r")]
+    rc = cli.main([*args, "--figures"])
     assert rc == 0
     md = (tmp_path / "r" / "report.md").read_text()
     assert "araujo2021-tc1-k" in md and "| check | result | numbers |" in md
+    assert "![araujo2021-tc1-k: root map](araujo2021-tc1-k-roots.png)" in md
     assert (tmp_path / "r" / "araujo2021-tc1-k-roots.png").stat().st_size > 1000
     html = (tmp_path / "r" / "report.html").read_text()
     assert "data:image/png;base64," in html

@@ -27,8 +27,11 @@ def add_subparser(sub) -> None:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--report", metavar="DIR", type=A.output,
-                   help="write report.md, report.html and plots here (created if missing; its "
-                   "parent must exist); they appear together or not at all")
+                   help="write report.html (self-contained, figures embedded) and report.md "
+                   "here (created if missing; its parent must exist); they appear together or "
+                   "not at all")
+    p.add_argument("--figures", action="store_true",
+                   help="with --report: also write each figure as a PNG beside the report")
     p.set_defaults(func=run)
 
 
@@ -80,7 +83,9 @@ def run(args) -> int:
     if args.report:
         from ..verify_report import write_report
 
-        report_paths = write_report(verdicts, Path(args.report), wall)
+        report_paths = write_report(
+            verdicts, Path(args.report), wall, figure_files=args.figures
+        )
     failed = [v for v in verdicts if not v.passed]
     if args.json:
         out = {

@@ -28,7 +28,7 @@ from .errors import LinkError
 from .lcm_link import Link, SequenceTracker, field_value, resolve_field
 
 __all__ = ["Monitor", "run_headless", "run_gui", "bit_names", "status_names", "fault_names",
-           "DEFAULT_FIELDS"]
+           "DEFAULT_FIELDS", "make_figure", "field_label", "field_unit"]
 
 DEFAULT_FIELDS = ("setpoint", "measured[0]", "u_sat")
 _STATES = {0: "IDLE", 1: "RUNNING", 2: "FAULT"}
@@ -300,17 +300,7 @@ def run_gui(
     mon = Monitor(link, channel, tuple(fields))
     if on_ready is not None:
         on_ready()
-    fig, axes = plt.subplots(len(fields), 1, sharex=True, squeeze=False,
-                             figsize=(9, 1.9 * len(fields) + 0.8))
-    axes = axes[:, 0]
-    lines = []
-    for ax, f in zip(axes, fields, strict=True):
-        (ln,) = ax.plot([], [], lw=1.0)
-        ax.set_ylabel(f)
-        ax.grid(True, alpha=0.3)
-        lines.append(ln)
-    axes[-1].set_xlabel("telemetry time [s]")
-    title = fig.suptitle(f"tauctl monitor — {channel}")
+    fig, axes, lines, title = make_figure(fields, channel)
     if interactive:
         plt.show(block=False)
     t0 = time.monotonic()
@@ -339,7 +329,7 @@ def run_gui(
     _draw(mon, fields, axes, lines, window)
     title.set_text(_title(channel, snap))
     if save is not None:
-        fig.savefig(save, dpi=90)
+        fig.savefig(save, dpi=SAVE_DPI)
     plt.close(fig)
     return snap
 
@@ -351,7 +341,111 @@ def _title(channel: str, snap: dict) -> str:
             f"malformed {snap['malformed']}, {state}")
 
 
+# The window fits a 1280x800 screen with room for the title bar and a panel: 12 x 6.8 in at
+# matplotlib's 100 dpi is 1200 x 680 px, whatever the number of fields.
+WINDOW_IN = (12.0, 6.8)
+SAVE_DPI = 200  # a saved frame at twice screen resolution
+
+
+def make_figure(fields, channel: str = T.CHANNEL_TELEMETRY):
+    """The monitor's figure: one axis per field, units on every axis (generic until a params_t
+    names the plant), laid out so that no label is cut. Returns (fig, axes, lines, title)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(fields), 1, sharex=True, squeeze=False, figsize=WINDOW_IN,
+                             dpi=100, layout="constrained")
+    axes = axes[:, 0]
+    lines = []
+    for ax, f in zip(axes, fields, strict=True):
+        (ln,) = ax.plot([], [], lw=1.0)
+        ax.set_ylabel(field_label(f), fontsize=9)
+        ax.tick_params(labelsize=8)
+        ax.grid(True, alpha=0.3)
+        lines.append(ln)
+    axes[-1].set_xlabel("telemetry time [s]")
+    title = fig.suptitle(f"tauctl monitor — {channel}", fontsize=10)
+    return fig, axes, lines, title
+
+
+_ROTARY_HINT = ("theta", "q1", "q2")  # plant state names of the rotary plants (simulate.py)
+
+
+def _plant_kind(params) -> str:
+    """"rotary", "linear" (m, N) or "generic" (user matrices in SI units, or no params yet)."""
+    names = list(getattr(params, "plant_names", []) or []) if params is not None else []
+    if not names:
+        return "generic"
+    if any(n.startswith("theta") for n in names):
+        return "rotary"
+    if any(n.startswith("q") and n[1:2].isdigit() for n in names):
+        return "generic"
+    return "linear"
+
+
+def _field_name(spec: str, params) -> str:
+    """The params_t name of an indexed field (``measured[1]`` -> ``meas_x1_dot``), else spec."""
+    if params is None:
+        return spec.strip()
+    try:
+        arr, idx = resolve_field(spec, params)
+    except LinkError:
+        return spec.strip()
+    if idx is None:
+        return arr
+    names = list(getattr(params, f"{arr}_names", []) or [])
+    return names[idx] if idx < len(names) else spec.strip()
+
+
+def field_unit(spec: str, params=None) -> str:
+    """The unit of a telemetry field (telemetry.lcm): positions [rad] or [m] as the plant the
+    latest params_t names is rotary or linear, velocities per second, the actuator and the
+    delayed force terms [N·m] or [N]; "SI" for a user-matrix plant; "rad or m" (etc.) before a
+    params_t has arrived. "" for a name that is not a signal (a gain)."""
+    kind = _plant_kind(params)
+    if params is None:
+        pos, act = "rad or m", "N·m or N"
+    else:
+        pos = {"rotary": "rad", "linear": "m"}.get(kind, "SI")
+        act = {"rotary": "N·m", "linear": "N"}.get(kind, "SI")
+    name = _field_name(spec, params)
+    base = name.split("(")[0]
+    if base in ("u_raw", "u_sat", "F", "f.qd", "g.q"):
+        return act
+    if base == "setpoint":
+        return pos
+    if base.startswith(("measured[", "plant[", "delayed[")):
+        return "SI"  # not named yet: a position or a rate
+    base = base.removeprefix("meas_")
+    order = 0  # time derivatives
+    controller = getattr(params, "controller", "") if params is not None else ""
+    if "(" in name and base.startswith("x") and base[1:].isdigit():
+        k = int(base[1:])
+        # delayed PR states x1..x4 are (q1, q1 rate, q2, q2 rate); the fblin ones are h and
+        # its first three derivatives
+        order = (k - 1) if controller == "fblin_pr" else (k - 1) % 2
+    elif base.endswith("_dot"):
+        base, order = base[: -len("_dot")], 1
+    signal = base in ("alpha", "z") or base[:1] in ("x", "X", "q", "e") or base.startswith("theta")
+    if not signal:
+        return ""
+    if order == 0:
+        return pos
+    per = "s" if order == 1 else f"s^{order}"
+    return f"{pos}/{per}" if " " not in pos else f"({pos})/{per}"
+
+
+def field_label(spec: str, params=None) -> str:
+    """``name [unit]`` for an axis (the params_t name of an indexed field when known)."""
+    shown = _field_name(spec, params) if params is not None else spec
+    unit = field_unit(spec, params)
+    return f"{shown} [{unit}]" if unit else shown
+
+
 def _draw(mon: Monitor, fields, axes, lines, window: float) -> None:
+    if getattr(mon, "_labelled", None) != mon.params_seen:
+        for ax, f in zip(axes, fields, strict=True):
+            ax.set_ylabel(field_label(f, mon.params), fontsize=9)
+        mon._labelled = mon.params_seen
     for ax, ln, f in zip(axes, lines, fields, strict=True):
         t, y = mon.series(f)
         if not t:

@@ -7,3 +7,8 @@
 verify: setup
 	@echo "verify: set-up done; tauctl verify over $(words $(wildcard scenarios/*.toml)) scenarios"
 	$(Q)$(PY) -m tauctl verify scenarios/*.toml --report $(BUILD)/verify
+
+.PHONY: readme-verify
+## readme-verify: run make verify's job and write its output into README.md (scripts/readme_verify.py)
+readme-verify: setup
+	$(Q)$(PY) scripts/readme_verify.py

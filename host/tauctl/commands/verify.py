@@ -11,7 +11,7 @@ from ..errors import TauctlError
 from ..progress import progress_bar, progress_line
 from . import _args as A
 
-__all__ = ["add_subparser"]
+__all__ = ["add_subparser", "TABLE_HEAD", "table_row", "format_table", "summary_line"]
 
 
 def add_subparser(sub) -> None:
@@ -117,45 +117,57 @@ def _progress_text(k: int, n: int, width: int, v) -> str:
     )
 
 
-def _print_table(verdicts, wall: float) -> None:
+TABLE_HEAD = (
+    "scenario",
+    "result",
+    "expected",
+    "continuous s1 [1/s]",
+    "sampled s1 [1/s]",
+    "identified s1 [1/s]",
+    "Ts sim/pred [s]",
+    "checks",
+    "wall [s]",
+)
+
+
+def table_row(v) -> tuple[str, ...]:
+    """One scenario's row of the table (columns of :data:`TABLE_HEAD`)."""
     from .. import verify as vf
 
-    rows = []
-    for v in verdicts:
-        dom = v.sampled[0] if v.sampled else None
-        ident = v.identified_dominant
-        ts = "—"
-        if v.settling_sim is not None:
-            ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
-        rows.append(
-            (
-                v.name,
-                "pass" if v.passed else "FAIL",
-                vf.expected_text(v.expect),
-                _c(v.continuous[0]) if v.continuous else "—",
-                _c(dom),
-                _c(ident),
-                ts,
-                f"{sum(c.passed for c in v.checks)}/{len(v.checks)}",
-                f"{v.wall_s:.1f}",
-            )
-        )
-    head = (
-        "scenario",
-        "result",
-        "expected",
-        "continuous s1 [1/s]",
-        "sampled s1 [1/s]",
-        "identified s1 [1/s]",
-        "Ts sim/pred [s]",
-        "checks",
-        "wall [s]",
+    ts = "—"
+    if v.settling_sim is not None:
+        ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
+    return (
+        v.name,
+        "pass" if v.passed else "FAIL",
+        vf.expected_text(v.expect),
+        _c(v.continuous[0]) if v.continuous else "—",
+        _c(v.sampled[0] if v.sampled else None),
+        _c(v.identified_dominant),
+        ts,
+        f"{sum(c.passed for c in v.checks)}/{len(v.checks)}",
+        f"{v.wall_s:.1f}",
     )
-    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    for r in [head, tuple("-" * w for w in widths), *rows]:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
+
+
+def format_table(rows: list[tuple[str, ...]]) -> list[str]:
+    """The table's lines: heading, dashes, rows; columns two spaces apart, left-aligned."""
+    widths = [max(len(str(r[i])) for r in [*rows, TABLE_HEAD]) for i in range(len(TABLE_HEAD))]
+    return [
+        "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+        for r in [TABLE_HEAD, tuple("-" * w for w in widths), *rows]
+    ]
+
+
+def summary_line(n_pass: int, n_fail: int, wall: float) -> str:
+    return f"verify: {n_pass} passed, {n_fail} failed  ({wall:.1f} s)"
+
+
+def _print_table(verdicts, wall: float) -> None:
+    for line in format_table([table_row(v) for v in verdicts]):
+        print(line)
     n_fail = sum(not v.passed for v in verdicts)
-    print(f"verify: {len(verdicts) - n_fail} passed, {n_fail} failed  ({wall:.1f} s)")
+    print(summary_line(len(verdicts) - n_fail, n_fail, wall))
 
 
 def _c(z) -> str:

@@ -35,6 +35,7 @@ from scipy.optimize import brentq
 
 from .errors import ModelError
 from .progress import progress_bar
+from .report import png_of
 from .rootcount import QuasiPolynomial, count_roots_batch
 from .validate import positive
 
@@ -401,7 +402,6 @@ def build_chart(
 
 
 STABLE_COLOR = "#9fd89f"
-FIGURE_DPI = 200  # twice the 100 dpi of a standard screen: sharp on a high-density display
 
 
 def _count_colors(cmax: int) -> list:
@@ -490,42 +490,48 @@ def draw_chart(ax, chart: Chart, *, legend: bool = True, min_area: float = 0.004
         ax.legend(fontsize=7, loc="best", framealpha=0.85)
 
 
-def write_chart(chart: Chart, out_dir: str | Path) -> dict[str, str]:
+def write_chart(chart: Chart, out_dir: str | Path, option: str = "--out") -> dict[str, str]:
     """Write ``<name>.png`` (stable regions shaded, counts annotated), ``<name>_grid.csv``
-    (x, y, count, region) and ``<name>_curves.csv`` (curve, omega, x, y) into out_dir."""
+    (x, y, count, region) and ``<name>_curves.csv`` (curve, omega, x, y) into out_dir (created
+    if missing, its parent must exist); the three files appear together or not at all."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "png": str(out / f"{chart.name}.png"),
-        "grid_csv": str(out / f"{chart.name}_grid.csv"),
-        "curves_csv": str(out / f"{chart.name}_curves.csv"),
-    }
-    ids = chart.region_ids
-    with open(paths["grid_csv"], "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow([chart.x_label, chart.y_label, "count", "region"])
-        for j, yv in enumerate(chart.y):
-            for i, xv in enumerate(chart.x):
-                w.writerow([f"{xv:.10g}", f"{yv:.10g}", int(chart.counts[j, i]), int(ids[j, i])])
-    with open(paths["curves_csv"], "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["curve", "omega", chart.x_label, chart.y_label])
-        for cv in chart.curves:
-            for om, xv, yv in zip(cv.omega, cv.x, cv.y, strict=True):
-                if np.isfinite(xv) and np.isfinite(yv):
-                    w.writerow([cv.label, f"{om:.10g}", f"{xv:.10g}", f"{yv:.10g}"])
+    from .output import Transaction
 
     fig, ax = plt.subplots(figsize=(7, 5.2))
     draw_chart(ax, chart)
     ax.set_title(f"{chart.name}: numbers = {chart.count_meaning}; stable shaded", fontsize=9)
     fig.tight_layout()
-    fig.savefig(paths["png"], dpi=FIGURE_DPI)
+    png, _size = png_of(fig)
     plt.close(fig)
+    ids = chart.region_ids
+    with Transaction() as tx:
+        out = tx.directory(out_dir, option=option)
+        paths = {
+            "png": str(out / f"{chart.name}.png"),
+            "grid_csv": str(out / f"{chart.name}_grid.csv"),
+            "curves_csv": str(out / f"{chart.name}_curves.csv"),
+        }
+        with tx.open(paths["grid_csv"], option=option, newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([chart.x_label, chart.y_label, "count", "region"])
+            for j, yv in enumerate(chart.y):
+                for i, xv in enumerate(chart.x):
+                    w.writerow(
+                        [f"{xv:.10g}", f"{yv:.10g}", int(chart.counts[j, i]), int(ids[j, i])]
+                    )
+        with tx.open(paths["curves_csv"], option=option, newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["curve", "omega", chart.x_label, chart.y_label])
+            for cv in chart.curves:
+                for om, xv, yv in zip(cv.omega, cv.x, cv.y, strict=True):
+                    if np.isfinite(xv) and np.isfinite(yv):
+                        w.writerow([cv.label, f"{om:.10g}", f"{xv:.10g}", f"{yv:.10g}"])
+        with tx.open(paths["png"], option=option, binary=True) as fh:
+            fh.write(png)
     return paths
 
 

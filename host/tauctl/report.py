@@ -19,13 +19,40 @@ from __future__ import annotations
 import base64
 import cmath
 import html
+import io
 import math
 import re
 from dataclasses import dataclass, field
 
-__all__ = ["Report", "Num", "Link", "MINUS", "fmt_number", "fmt_complex", "prose"]
+__all__ = [
+    "Report",
+    "Num",
+    "Link",
+    "MINUS",
+    "FIGURE_DPI",
+    "fmt_number",
+    "fmt_complex",
+    "prose",
+    "png_of",
+]
 
 MINUS = "\u2212"
+FIGURE_DPI = 200  # twice the 100 dpi of a standard screen: sharp on a high-density display
+
+
+def png_of(fig, dpi: int = FIGURE_DPI) -> tuple[bytes, tuple[int, int]]:
+    """A matplotlib figure as PNG bytes and its pixel size. The image is reduced to a palette of
+    256 colours without dithering (line plots and charts use far fewer): a third of the bytes,
+    the same picture."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    im = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    pal = im.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    pal.save(out, format="PNG", optimize=True)
+    return out.getvalue(), im.size
 
 
 def fmt_number(x: float, digits: int = 6, ascii_minus: bool = False) -> str:

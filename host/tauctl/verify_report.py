@@ -22,7 +22,6 @@ What the figures show:
 from __future__ import annotations
 
 import datetime as _dt
-import io
 import math
 import subprocess
 from pathlib import Path
@@ -34,8 +33,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .charts import FIGURE_DPI, draw_chart  # noqa: E402
-from .report import MINUS, Link, Num, Report  # noqa: E402
+from .charts import draw_chart  # noqa: E402
+from .report import MINUS, Link, Num, Report, png_of  # noqa: E402
 from .verify import (  # noqa: E402
     BOUND_FACTOR,
     LINEAR_SCALE,
@@ -441,11 +440,9 @@ def _root_row(x: RootRow) -> list[object]:
 
 # ----------------------------------------------------------------------------- figures
 def _figure(r: Report, fig, name: str, caption: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=FIGURE_DPI)
-    size = (round(fig.get_figwidth() * FIGURE_DPI), round(fig.get_figheight() * FIGURE_DPI))
+    png, size = png_of(fig)
     plt.close(fig)
-    r.figure(buf.getvalue(), caption, name, size)
+    r.figure(png, caption, name, size)
 
 
 _MARKS = (
@@ -475,26 +472,33 @@ def _dominant_box(v: ScenarioVerdict) -> tuple[float, float, float, float] | Non
     return box if outside else None
 
 
-def _scatter_roots(ax, v: ScenarioVerdict, const: list[complex]) -> None:
+def _scatter_roots(
+    ax, v: ScenarioVerdict, const: list[complex], unmatched: list[complex]
+) -> None:
+    """Every root; the identified ones matched to no sampled root, and the fit's constant/drift
+    mode, drawn apart and labelled so."""
+
+    def drop(vals: list[complex], out: list[complex]) -> list[complex]:
+        return [z for z in vals if not any(z == c or z == c.conjugate() for c in out)]
+
     for (lab, mk, col, hollow), vals in zip(
         _MARKS, (v.continuous, v.equivalent, v.sampled, v.identified), strict=True
     ):
-        vals = [z for z in vals if not any(z == c or z == c.conjugate() for c in const)]
+        if lab == "identified":
+            vals = drop(vals, const + unmatched)
         if not vals:
             continue
         z = np.array(vals)
         kw = {"facecolors": "none", "edgecolors": col} if hollow else {"color": col}
         ax.scatter(z.real, z.imag, marker=mk, s=36 if hollow else 40, label=lab, **kw)
+    if unmatched:
+        z = np.array(unmatched + [c.conjugate() for c in unmatched if c.imag != 0])
+        ax.scatter(z.real, z.imag, marker="+", s=40, color="0.55",
+                   label="identified, matched to no sampled root")
     if const:
         z = np.array(const)
-        ax.scatter(
-            z.real,
-            z.imag,
-            marker="d",
-            s=30,
-            color="0.45",
-            label="fit's constant/drift mode (not a root)",
-        )
+        ax.scatter(z.real, z.imag, marker="d", s=30, color="0.45",
+                   label="fit's constant/drift mode (not a root)")
     ax.axvline(0, color="k", lw=0.6)
     ax.axhline(0, color="0.7", lw=0.4)
     ax.set_xlabel("Re s [1/s]")
@@ -505,16 +509,17 @@ def _scatter_roots(ax, v: ScenarioVerdict, const: list[complex]) -> None:
 def _root_map(v: ScenarioVerdict):
     _rows, apart = match_roots(v)
     const = [z for k, z, why in apart if k == "identified" and why.startswith("constant")]
+    unmatched = [z for k, z, why in apart if k == "identified" and not why.startswith("constant")]
     box = _dominant_box(v)
     if box is None:
         fig, ax = plt.subplots(figsize=(6.4, 4.2))
-        _scatter_roots(ax, v, const)
+        _scatter_roots(ax, v, const, unmatched)
         ax.legend(fontsize=7, loc="best")
         ax.set_title(f"{v.name}: roots", fontsize=9)
         fig.tight_layout()
         return fig
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.2), gridspec_kw={"width_ratios": [1, 1.15]})
-    _scatter_roots(ax0, v, const)
+    _scatter_roots(ax0, v, const, unmatched)
     ax0.add_patch(
         matplotlib.patches.Rectangle(
             (box[0], box[2]),
@@ -527,7 +532,7 @@ def _root_map(v: ScenarioVerdict):
         )
     )
     ax0.set_title("all roots (dashed: the zoomed box)", fontsize=9)
-    _scatter_roots(ax1, v, const)
+    _scatter_roots(ax1, v, const, unmatched)
     ax1.set_xlim(box[0], box[1])
     ax1.set_ylim(box[2], box[3])
     ax1.set_title("dominant roots", fontsize=9)

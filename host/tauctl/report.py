@@ -194,6 +194,14 @@ class Report:
 
     # ------------------------------------------------------------------ Markdown
     def markdown(self, figure_files: bool = False) -> str:
+        # a link goes to its heading as Markdown renderers name it (GitHub's slug of the text)
+        slugs = {b.data[2]: _md_slug(b.data[1]) for b in self.blocks if b.kind == "h"}
+
+        def cell(c: object) -> str:
+            if isinstance(c, Link):
+                return f"[{c.text}](#{slugs.get(c.anchor, c.anchor)})"
+            return _md_cell(c)
+
         out = [f"# {self.title}", ""]
         if self.meta:
             out += ["  ".join(f"{k}: {v}" for k, v in self.meta.items()), ""]
@@ -204,14 +212,14 @@ class Report:
             elif b.kind == "p":
                 out += [b.data[0], ""]
             elif b.kind == "list":
-                out += [f"- {_md_text(i)}" for i in b.data[0]] + [""]
+                out += [f"- {cell(i)}" for i in b.data[0]] + [""]
             elif b.kind == "pre":
                 out += ["```", b.data[0].rstrip("\n"), "```", ""]
             elif b.kind == "table":
                 headers, rows, _, _, caption, _, _ = b.data
                 if caption:
                     out += [f"*{caption}*", ""]
-                out.append("| " + " | ".join(headers) + " |")
+                out.append("| " + " | ".join(h.replace("|", "\\|") for h in headers) + " |")
                 out.append(
                     "|"
                     + "".join(
@@ -219,7 +227,7 @@ class Report:
                     )
                 )
                 for r in rows:
-                    out.append("| " + " | ".join(_md_cell(c).replace("|", "\\|") for c in r) + " |")
+                    out.append("| " + " | ".join(cell(c).replace("|", "\\|") for c in r) + " |")
                 out.append("")
             elif b.kind == "figure":
                 _, caption, name, _ = b.data
@@ -308,8 +316,10 @@ def _md_cell(c: object) -> str:
     return str(c)
 
 
-def _md_text(c: object) -> str:
-    return _md_cell(c)
+def _md_slug(text: str) -> str:
+    """A heading's anchor as GitHub-flavoured Markdown derives it: lower case, punctuation other
+    than '-' and '_' dropped, spaces as '-'."""
+    return re.sub(r"[^\w\- ]", "", text.lower()).replace(" ", "-")
 
 
 def _html_inline(c: object) -> str:

@@ -551,7 +551,7 @@ def _chart_fig(v: ScenarioVerdict):
     ax.set_ylabel(ch.y_label + " (dimensionless)")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(
-        f"{v.name}: D-subdivision; numbers = {ch.count_meaning}, stable region green", fontsize=9
+        f"{v.name}: D-subdivision (numbers: {ch.count_meaning})", fontsize=9
     )
     fig.tight_layout()
     return fig
@@ -648,27 +648,35 @@ def _response_fig(v: ScenarioVerdict):
         fig.suptitle(f"{v.name}: {qty} [{unit}]", fontsize=10)
         fig.tight_layout()
         return fig, f"{v.name}: {qty} [{unit}] of the scenario run against its linear prediction"
-    # limit cycle, unstable, stick-slip: the whole scenario run, judged by its nonlinear check
-    fig, ax = plt.subplots(figsize=(7.2, 3.4))
+    # limit cycle, unstable, stick-slip: the whole scenario run, judged by its nonlinear check,
+    # and its last few periods (at the rightmost sampled root's frequency), where the amplitude
+    # is measured
     t, y = tr["y"]
-    ax.plot(t, y, lw=0.8, label="firmware simulation")
-    if "hopf" in tr:
-        _a_sim, a_pred = tr["hopf"]
-        y_mid = float(np.mean(y[t >= t[-1] - 0.25 * (t[-1] - t[0])]))
-        for s in (1, -1):
-            ax.axhline(
-                y_mid + s * a_pred,
-                color="C3",
-                lw=0.9,
-                ls=":",
-                label="Hopf amplitude, Eq. (48)" if s > 0 else None,
-            )
-    ax.set_xlim(t[0], t[-1])
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{qty} [{unit}]")
-    ax.grid(True, alpha=0.25)
-    ax.legend(fontsize=7, loc="best", framealpha=0.85)
-    ax.set_title(f"scenario run (expected: {expected_text(v.expect)})", fontsize=9)
+    w1 = abs(v.sampled[0].imag) if v.sampled else 0.0
+    # (only when the whole run is too dense to show the waveform: over 60 periods)
+    late = w1 > 0 and (t[-1] - t[0]) * w1 / (2 * math.pi) > 60
+    fig, axes = plt.subplots(2 if late else 1, 1, figsize=(7.2, 6.0 if late else 3.4),
+                             squeeze=False)
+    axes = axes[:, 0]
+    spans = [(t[0], t[-1])] + ([(t[-1] - 6 * 2 * math.pi / w1, t[-1])] if late else [])
+    titles = [f"scenario run (expected: {expected_text(v.expect)})",
+              f"its last 6 periods (2π/|Im s1| = {2 * math.pi / w1 * 1e3:.3g} ms each)"
+              if late else ""]
+    for ax, (lo, hi), title in zip(axes, spans, titles, strict=False):
+        sel = (t >= lo) & (t <= hi)
+        ax.plot(t[sel], y[sel], lw=0.8 if hi - lo > 1 else 1.1, label="firmware simulation")
+        if "hopf" in tr:
+            _a_sim, a_pred = tr["hopf"]
+            y_mid = float(np.mean(y[t >= t[-1] - 0.25 * (t[-1] - t[0])]))
+            for sgn in (1, -1):
+                ax.axhline(y_mid + sgn * a_pred, color="C3", lw=0.9, ls=":",
+                           label="Hopf amplitude, Eq. (48)" if sgn > 0 else None)
+        ax.set_xlim(lo, hi)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"{qty} [{unit}]")
+        ax.grid(True, alpha=0.25)
+        ax.legend(fontsize=7, loc="lower left" if hi - lo > 1 else "best", framealpha=0.85)
+        ax.set_title(title, fontsize=9)
     fig.suptitle(f"{v.name}: {qty} [{unit}]", fontsize=10)
     fig.tight_layout()
     return fig, f"{v.name}: {qty} [{unit}] of the scenario run ({expected_text(v.expect)})"

@@ -107,9 +107,9 @@ def run(args) -> int:
 
 
 def _progress_text(k: int, n: int, width: int, v) -> str:
+    """``[ 3/14] name  pass  settle  4/4 checks  2.1 s``: one scenario's line as it completes."""
     from .. import verify as vf
 
-    """``[ 3/14] name  pass  settle  4/4 checks  2.1 s``: one scenario's line as it completes."""
     checks = f"{sum(c.passed for c in v.checks)}/{len(v.checks)} checks"
     return (
         f"[{k:>{len(str(n))}}/{n}] {v.name:<{width}}  {'pass' if v.passed else 'FAIL'}  "

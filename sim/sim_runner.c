@@ -95,14 +95,15 @@ static void take_sample(sim_sample_t *smp, const double *e, const double *q0, co
     }
 }
 
-static void put_row(double *rows, int64_t max_rows, int ncol, sim_run_result_t *res,
-                    const sim_plant_t *p, const sim_sample_t *smp, double tk, double u_cmd,
-                    double u_applied, uint32_t status)
+/* Row k handed to the sink (NULL: none); returns the sink's stop request. */
+static int put_row(sim_row_fn sink, void *sink_ctx, int64_t k, int ncol, sim_run_result_t *res,
+                   const sim_plant_t *p, const sim_sample_t *smp, double tk, double u_cmd,
+                   double u_applied, uint32_t status)
 {
-    if (!rows || res->n_rows >= max_rows) {
-        return;
+    if (!sink) {
+        return 0;
     }
-    double *row = rows + (size_t)res->n_rows * (size_t)ncol;
+    double row[SIM_MAX_COLS];
     int c = 0;
     row[c++] = tk;
     for (int i = 0; i < p->n_states; i++) {
@@ -116,6 +117,21 @@ static void put_row(double *rows, int64_t max_rows, int ncol, sim_run_result_t *
     row[c++] = u_applied;
     row[c++] = (double)status;
     res->n_rows++;
+    return sink(sink_ctx, k, row, ncol);
+}
+
+typedef struct {
+    double *rows;
+    int64_t max_rows;
+} row_store_t;
+
+static int store_row(void *ctx, int64_t k, const double *row, int ncol)
+{
+    row_store_t *st = ctx;
+    if (k < st->max_rows) {
+        memcpy(st->rows + (size_t)k * (size_t)ncol, row, sizeof(double) * (size_t)ncol);
+    }
+    return 0;
 }
 
 /* ------------------------------------------------------------------ jitter and missed periods */
@@ -148,7 +164,7 @@ static int64_t event_period(double periods, double Ts, double *off)
  * command's arrival is looked up from its counter-based draw, and the period is split at each
  * one that falls inside it. */
 static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
-                           double *rows, int64_t max_rows, sim_run_result_t *res)
+                           sim_row_fn sink, void *sink_ctx, sim_run_result_t *res)
 {
     const sim_timing_t *tm = &cfg->timing;
     const double rate = cfg->rate_hz, Ts = 1.0 / rate;
@@ -277,7 +293,8 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
         if (missed) {
             sim_reference_eval(&cfg->ref, tk, smp.r);
         }
-        put_row(rows, max_rows, ncol, res, p, &smp, tk, bad_u ? NAN : u_held, u_in, status);
+        const int stop = put_row(sink, sink_ctx, k, ncol, res, p, &smp, tk, bad_u ? NAN : u_held,
+                                 u_in, status);
         if (bad_u) {
             res->status = SIM_RUN_CTRL_FAULT;
             res->t_end = tk;
@@ -313,6 +330,10 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
             res->status = SIM_RUN_DIVERGED;
             break;
         }
+        if (stop) {
+            res->status = SIM_RUN_STOPPED;
+            break;
+        }
     }
     free(hq);
     free(hcmd);
@@ -323,13 +344,24 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
 tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
                   double *rows, int64_t max_rows, sim_run_result_t *res)
 {
+    row_store_t st = {rows, max_rows};
+    tau_err_t err = sim_run_sink(p, cfg, ctrl, ctx, rows ? store_row : NULL, &st, res);
+    if (err == TAU_OK) {
+        res->n_rows = rows ? (res->n_rows < max_rows ? res->n_rows : max_rows) : 0;
+    }
+    return err;
+}
+
+tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, void *ctx,
+                       sim_row_fn sink, void *sink_ctx, sim_run_result_t *res)
+{
     tau_err_t err = sim_run_check(cfg);
     if (err != TAU_OK) {
         return err;
     }
     res->n_missed = 0;
     if (sim_timing_active(&cfg->timing)) {
-        return run_timed(p, cfg, ctrl, ctx, rows, max_rows, res);
+        return run_timed(p, cfg, ctrl, ctx, sink, sink_ctx, res);
     }
     const double Ts = 1.0 / cfg->rate_hz;
     const int64_t n_periods = sim_run_periods(cfg);
@@ -425,7 +457,8 @@ tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, vo
                                            : ((i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0);
         const double u_after = (i1 >= 0) ? hcmd[(uint64_t)i1 & (hu - 1u)] : 0.0;
 
-        put_row(rows, max_rows, ncol, res, p, &smp, tk, bad_u ? NAN : u, u_before, status);
+        const int stop = put_row(sink, sink_ctx, k, ncol, res, p, &smp, tk, bad_u ? NAN : u,
+                                 u_before, status);
         if (bad_u) {
             res->status = SIM_RUN_CTRL_FAULT;
             res->t_end = tk;
@@ -457,6 +490,10 @@ tau_err_t sim_run(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctrl, vo
         res->t_end = tk + Ts;
         if (!sim_plant_ok(p, cfg->bound)) {
             res->status = SIM_RUN_DIVERGED;
+            break;
+        }
+        if (stop) {
+            res->status = SIM_RUN_STOPPED;
             break;
         }
     }

@@ -40,10 +40,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from .charts import Chart, DCurve, label_regions
+from .charts import Chart, DCurve, build_chart
 from .errors import ModelError
-from .progress import progress_bar
-from .rootcount import QuasiPolynomial, count_roots_batch, count_roots_right, real_coefficients
+from .rootcount import (
+    QuasiPolynomial,
+    check_grid,
+    count_roots_right,
+    real_coefficients,
+)
 
 __all__ = [
     "pr_chain_polynomials",
@@ -300,7 +304,8 @@ def _crossing_taus(
             break
         w_hi *= 1.5
     w_hi *= 2 ** (1 / max(deg_gap, 1))
-    n = max(20001, int(w_hi * tau_max * 400))
+    n = max(20001, int(min(w_hi * tau_max * 400, 2.0**62)))
+    check_grid(n, 1, tau_max, w_hi)  # a long tau_max needs a long frequency grid
     w = np.linspace(1e-9 * w_hi, w_hi, n)
     s = -sigma + 1j * w
     R = np.polyval(p, s) / np.polyval(q, s)
@@ -461,29 +466,21 @@ def pr_chart(
     q = real_coefficients(q, "q")
     taus = np.linspace(tau_range[0], tau_range[1], n)
     krs = np.linspace(kr_range[0], kr_range[1], n)
-    TT, KK = np.meshgrid(taus, krs, indexing="xy")
-    npts = TT.size
-    c0 = np.broadcast_to(p, (npts, p.size))
-    c1 = KK.reshape(-1, 1) * q[None, :]
-    bar = progress_bar(npts, progress, f"PR chart sigma={sigma:g}")
-    counts = count_roots_batch(
-        [c0, c1], [0.0, TT.reshape(-1)], -sigma, progress=bar.update if bar else None
-    )
-    if bar:
-        bar.close()
-    counts = counts.reshape(TT.shape)
+
+    def build(tau: np.ndarray, kr: np.ndarray):
+        return [np.broadcast_to(p, (tau.size, p.size)), kr[:, None] * q[None, :]], [0.0, tau]
+
     curves = [c for c in sigma_boundaries(p, q, sigma, tau_range[1]) if c.y.size]
-    regions, ids = label_regions(taus, krs, counts)
-    return Chart(
-        name=f"pr_sigma{sigma:g}",
-        x_label="tau [s]",
-        y_label="kr",
-        x=taus,
-        y=krs,
-        counts=counts,
-        curves=curves,
-        regions=regions,
-        region_ids=ids,
-        marks=dict(marks or {}),
-        count_meaning=f"roots with Re s > -{sigma:g}",
+    return build_chart(
+        f"pr_sigma{sigma:g}",
+        "tau [s]",
+        "kr",
+        taus,
+        krs,
+        build,
+        curves,
+        -sigma,
+        progress,
+        marks,
+        f"roots with Re s > -{sigma:g}",
     )

@@ -8,8 +8,10 @@ import time
 from pathlib import Path
 
 from ..errors import TauctlError
+from ..progress import progress_bar, progress_line
+from . import _args as A
 
-__all__ = ["add_subparser"]
+__all__ = ["add_subparser", "TABLE_HEAD", "table_row", "format_table", "summary_line"]
 
 
 def add_subparser(sub) -> None:
@@ -24,7 +26,12 @@ def add_subparser(sub) -> None:
     )
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--report", metavar="DIR", help="write report.md, report.html and plots here")
+    p.add_argument("--report", metavar="DIR", type=A.output,
+                   help="write report.html (self-contained, figures embedded) and report.md "
+                   "here (created if missing; its parent must exist); they appear together or "
+                   "not at all")
+    p.add_argument("--figures", action="store_true",
+                   help="with --report: also write each figure as a PNG beside the report")
     p.set_defaults(func=run)
 
 
@@ -32,22 +39,53 @@ def run(args) -> int:
     from .. import scenario as scn
     from .. import verify as vf
 
+    if args.report:
+        from ..output import output_dir
+
+        output_dir(args.report, "--report")  # refuse a bad folder before the work, not after
     t0 = time.perf_counter()
     loaded = [scn.load(path) for path in args.scenarios]  # all-or-nothing validation first
     verdicts = []
-    for sc in loaded:
-        try:
-            verdicts.append(vf.verify_scenario(sc))
-        except TauctlError as exc:
-            v = vf.ScenarioVerdict(sc.name, "")
-            v.checks.append(vf.Check("verify", False, f"error: {exc}"))
+    n = len(loaded)
+    width = max(len(sc.name) for sc in loaded)
+    # one line per scenario as it completes (stderr: stdout is the table or the JSON), under a
+    # bar on a terminal that names the scenario and step under way
+    bar = progress_bar(
+        n,
+        True,
+        "verify",
+        unit="scenario",
+        intro=f"verify: {n} scenario{'s' if n != 1 else ''}, a line as each completes",
+        eta=False,
+    )
+    try:
+        for k, sc in enumerate(loaded, start=1):
+            if bar is not None:
+                bar.set_description(f"verify {sc.name}")
+            on_step = (lambda text: bar.set_postfix_str(text)) if bar is not None else None
+            try:
+                v = vf.verify_scenario(sc, on_step=on_step)
+            except TauctlError as exc:
+                v = vf.ScenarioVerdict(sc.name, "")
+                v.expect = sc.verify.expect if sc.kind == "closed_loop" else "analysis"
+                v.checks.append(vf.Check("verify", False, f"error: {exc}"))
             verdicts.append(v)
+            progress_line(_progress_text(k, n, width, v), bar)
+            if bar is not None:
+                bar.update(1)
+        if args.report and bar is None:
+            progress_line(f"verify: writing the report into {args.report}")
+    finally:
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - t0
     report_paths = None
     if args.report:
         from ..verify_report import write_report
 
-        report_paths = write_report(verdicts, Path(args.report), wall)
+        report_paths = write_report(
+            verdicts, Path(args.report), wall, figure_files=args.figures
+        )
     failed = [v for v in verdicts if not v.passed]
     if args.json:
         out = {
@@ -68,48 +106,72 @@ def run(args) -> int:
     return 1 if failed else 0
 
 
-def _print_table(verdicts, wall: float) -> None:
-    rows = []
-    for v in verdicts:
-        dom = v.sampled[0] if v.sampled else (v.continuous[0] if v.continuous else None)
-        ident = v.identified_dominant
-        ts = "—"
-        if v.settling_sim is not None:
-            ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
-        rows.append(
-            (
-                v.name,
-                "pass" if v.passed else "FAIL",
-                _c(v.continuous[0]) if v.continuous else "—",
-                _c(dom),
-                _ms(v.jitter_margin),
-                _ms(v.delay_margin),
-                _c(ident),
-                ts,
-                f"{sum(c.passed for c in v.checks)}/{len(v.checks)}",
-                f"{v.wall_s:.1f}",
-            )
-        )
-    head = (
-        "scenario",
-        "result",
-        "continuous s1",
-        "sampled s1",
-        "jitter m. [ms]",
-        "delay m. [ms]",
-        "identified s1",
-        "Ts sim/pred [s]",
-        "checks",
-        "wall [s]",
+def _progress_text(k: int, n: int, width: int, v) -> str:
+    """``[ 3/14] name  pass  settle  4/4 checks  2.1 s``: one scenario's line as it completes."""
+    from .. import verify as vf
+
+    checks = f"{sum(c.passed for c in v.checks)}/{len(v.checks)} checks"
+    return (
+        f"[{k:>{len(str(n))}}/{n}] {v.name:<{width}}  {'pass' if v.passed else 'FAIL'}  "
+        f"{vf.expected_text(v.expect):<12}  {checks:<11}  {v.wall_s:6.1f} s"
     )
-    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
-    print(line)
-    print("  ".join("-" * w for w in widths))
-    for r in rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+
+
+TABLE_HEAD = (
+    "scenario",
+    "result",
+    "expected",
+    "continuous s1 [1/s]",
+    "sampled s1 [1/s]",
+    "identified s1 [1/s]",
+    "jitter m. [ms]",
+    "delay m. [ms]",
+    "Ts sim/pred [s]",
+    "checks",
+    "wall [s]",
+)
+
+
+def table_row(v) -> tuple[str, ...]:
+    """One scenario's row of the table (columns of :data:`TABLE_HEAD`)."""
+    from .. import verify as vf
+
+    ts = "—"
+    if v.settling_sim is not None:
+        ts = f"{v.settling_sim:.4g} / {v.settling_pred:.4g}"
+    return (
+        v.name,
+        "pass" if v.passed else "FAIL",
+        vf.expected_text(v.expect),
+        _c(v.continuous[0]) if v.continuous else "—",
+        _c(v.sampled[0] if v.sampled else None),
+        _c(v.identified_dominant),
+        _ms(v.jitter_margin),
+        _ms(v.delay_margin),
+        ts,
+        f"{sum(c.passed for c in v.checks)}/{len(v.checks)}",
+        f"{v.wall_s:.1f}",
+    )
+
+
+def format_table(rows: list[tuple[str, ...]]) -> list[str]:
+    """The table's lines: heading, dashes, rows; columns two spaces apart, left-aligned."""
+    widths = [max(len(str(r[i])) for r in [*rows, TABLE_HEAD]) for i in range(len(TABLE_HEAD))]
+    return [
+        "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+        for r in [TABLE_HEAD, tuple("-" * w for w in widths), *rows]
+    ]
+
+
+def summary_line(n_pass: int, n_fail: int, wall: float) -> str:
+    return f"verify: {n_pass} passed, {n_fail} failed  ({wall:.1f} s)"
+
+
+def _print_table(verdicts, wall: float) -> None:
+    for line in format_table([table_row(v) for v in verdicts]):
+        print(line)
     n_fail = sum(not v.passed for v in verdicts)
-    print(f"verify: {len(verdicts) - n_fail} passed, {n_fail} failed  ({wall:.1f} s)")
+    print(summary_line(len(verdicts) - n_fail, n_fail, wall))
 
 
 def _ms(x: float | None) -> str:

@@ -60,6 +60,7 @@ __all__ = [
     "new_file_mode",
     "is_stdout",
     "writes_stdout",
+    "deferred_signals",
 ]
 
 STDOUT = "-"
@@ -329,7 +330,7 @@ class Transaction:
         if not parent.is_dir():
             what = "does not exist" if not parent.exists() else "is not a directory"
             raise OutputError(option, shown, f"the directory {os.fspath(parent)} {what}")
-        with _deferred_signals(self._defer):  # no interrupt between create and register
+        with deferred_signals(self._defer):  # no interrupt between create and register
             try:
                 os.mkdir(p, 0o777)  # the umask applies
             except FileExistsError:
@@ -371,16 +372,18 @@ class Transaction:
                 raise OutputError(option, t.shown, f"cannot open: {_strerror(exc)}") from exc
             item.fh = _Guarded(raw, t, own=True)
         else:
-            with _deferred_signals(self._defer):  # no interrupt between create and register
+            # no interrupt between create, register and handing the descriptor to its file
+            with deferred_signals(self._defer):
                 fd, tmp = self._mkstemp(t)
                 item.tmp = Path(tmp)
                 self._items.append(item)  # from here on, abort() removes the temporary
-            try:
-                raw = os.fdopen(fd, "wb" if binary else "w",
-                                **({} if binary else {"encoding": encoding, "newline": newline}))
-            except BaseException:
-                os.close(fd)
-                raise
+                try:
+                    raw = os.fdopen(fd, "wb" if binary else "w",
+                                    **({} if binary else {"encoding": encoding,
+                                                          "newline": newline}))
+                except BaseException:
+                    os.close(fd)
+                    raise
             item.fh = _Guarded(raw, t, own=True)
             return item.fh
         self._items.append(item)
@@ -397,7 +400,7 @@ class Transaction:
         if t.kind in ("device", "fd"):
             self._items.append(item)
             return t.real
-        with _deferred_signals(self._defer):
+        with deferred_signals(self._defer):
             fd, tmp = self._mkstemp(t, suffix=f".tmp{t.real.suffix}")
             os.close(fd)
             item.tmp = Path(tmp)
@@ -431,7 +434,7 @@ class Transaction:
     def commit(self) -> None:
         """Close every file and rename the temporaries over their targets, all or none."""
         self._check_open()
-        with _deferred_signals(self._defer):
+        with deferred_signals(self._defer):
             try:
                 for it in self._items:
                     if it.fh is not None:
@@ -482,7 +485,7 @@ class Transaction:
         if not self._open:
             return
         self._open = False
-        with _deferred_signals(self._defer):
+        with deferred_signals(self._defer):
             for it in self._items:
                 if it.fh is not None and not it.fh.closed:
                     with contextlib.suppress(Exception):
@@ -506,14 +509,18 @@ class Transaction:
 
 
 @contextlib.contextmanager
-def _deferred_signals(enabled: bool) -> Iterator[None]:
-    """Hold SIGINT and SIGTERM for the block (main thread only); deliver them after."""
+def deferred_signals(enabled: bool) -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP for the block (main thread only); deliver them after.
+
+    For the few steps that must not be cut in two by an interrupt: a temporary created and
+    registered for removal, a file descriptor handed to its file object, a thread started
+    (an interrupted ``Thread.start`` can leave a running thread its caller never joins)."""
     if not enabled or threading.current_thread() is not threading.main_thread():
         yield
         return
     pending: list[int] = []
     old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         try:
             old[sig] = signal.signal(sig, lambda s, _f: pending.append(s))
         except (ValueError, OSError):

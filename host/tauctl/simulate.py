@@ -54,6 +54,7 @@ from .native import (
     Stream,
     load_library,
 )
+from .output import deferred_signals
 from .quantize import FirmwareConfig
 from .scenario import Scenario
 
@@ -732,26 +733,35 @@ def _run_native(lib: C.CDLL, job: Job, st: Stream, res: Result, n_rows: int, pro
     from .progress import progress_bar
 
     out: list[int] = []
+    # Completion is an Event of our own, not Thread.join/is_alive: on Python 3.11 a join()
+    # interrupted by a signal can mark a still running thread as stopped (the tstate lock is
+    # released on the way out), and the interpreter would then exit under the native loop.
+    finished = threading.Event()
 
     def work() -> None:
-        out.append(lib.tausim_run_stream(C.byref(job), C.byref(st), C.byref(res)))
+        try:
+            out.append(lib.tausim_run_stream(C.byref(job), C.byref(st), C.byref(res)))
+        finally:
+            finished.set()
 
     th = threading.Thread(target=work, name="tausim", daemon=True)
     bar = progress_bar(n_rows, progress, f"sim {name}", unit="period")
     done = 0
-    th.start()
+    started = False
     try:
-        while th.is_alive():
-            th.join(0.1)
+        with deferred_signals(True):  # started, and known to be, before any interrupt lands
+            th.start()
+            started = True
+        while not finished.wait(0.1):
             if bar is not None:
                 now = int(st.rows_done)
                 bar.update(now - done)
                 done = now
     except BaseException:
         st.cancel = 1
-        while th.is_alive():  # the loop writes into buffers of this frame: wait for it
+        while started and not finished.is_set():  # the loop writes into this frame's buffers
             try:
-                th.join()
+                finished.wait()
             except BaseException:  # a second Ctrl-C: the stop is already under way
                 continue
         raise

@@ -131,6 +131,9 @@ def main() -> int:
         if not sampled_spectrum(sc, cfg, count=1).stable:
             continue
         m = margins(sc, cfg)
+        if m.note:  # no margin to test against (a delay line beyond the dense analysis)
+            report.setdefault("skipped", {})[sc.name] = m.note
+            continue
         todo.append((sc.name, str(path), m))
     failed = 0
     with (

@@ -53,6 +53,9 @@ from .scenario import Scenario
 __all__ = ["Margins", "margins", "jitter_margin", "delay_margin", "loop_gain"]
 
 _EPS = np.finfo(float).eps
+#: Largest analysed loop state (after the structural reduction) for the margins: the loop gain
+#: needs a dense Schur form of it, O(m^3); a delay line of thousands of samples is beyond it.
+MAX_STATES = 1200
 
 
 @dataclass(frozen=True)
@@ -88,13 +91,14 @@ class Margins:
     stable: bool
     delay_cap: float
     Ts: float
+    note: str = ""
 
     def as_dict(self) -> dict:
         def num(x: float):
             return x if math.isfinite(x) else ("inf" if x > 0 else None)  # nan: not computed
 
-        return {
-            "jitter_margin": self.jitter,
+        out = {
+            "jitter_margin": num(self.jitter),
             "delay_margin": num(self.delay),
             "gamma": num(self.gamma),
             "omega": self.omega,
@@ -104,6 +108,9 @@ class Margins:
             "method": "Kao-Lincoln small-gain bound on the sampled loop (Cervin et al. 2004); "
             "delay margin from the exact sampled loop with the extra delay",
         }
+        if self.note:
+            out["note"] = self.note
+        return out
 
 
 def _split(x: float) -> tuple[int, float]:
@@ -307,13 +314,20 @@ def margins(
 
     ``delay_cap`` bounds the delay-margin search [s] (default: 2000 loop periods: the one-period
     map grows by one state per period of extra delay); ``delay=False`` skips that search (the
-    delay margin is then nan)."""
+    delay margin is then nan). A loop whose analysed state exceeds :data:`MAX_STATES` (a long
+    delay line) gets both margins nan, with the reason in ``note``."""
     if sc.kind != "closed_loop" or sc.controller is None or sc.controller.kind == "none":
         raise ScenarioError("controller", "a closed-loop scenario with a controller")
     ts = 1.0 / sc.loop.rate
     cap = delay_cap if delay_cap is not None else 2000 * ts
     with single_thread_blas():
         loop = firmware_loop(sc, cfg)
+        e, _, cz, _ = _jitter_channels(sc, loop)
+        size = int(_reduce(loop.Phi, e, cz).size)
+        if size > MAX_STATES:
+            return Margins(math.nan, math.nan, math.nan, math.nan, 0, True, cap, ts,
+                           note=f"not computed: the analysed loop has {size} states (its delay "
+                           f"line), beyond the dense analysis's {MAX_STATES}")
         gamma, omega, stable = loop_gain(sc, loop)
         jit, pend = jitter_margin(gamma, ts) if stable else (0.0, 0)
         if not stable:

@@ -399,7 +399,8 @@ def verify_scenario(
     # timing margins of the loop as implemented, next to its roots
     if spec_s.stable:
         mg = timing.margins(sc, cfg)
-        v.jitter_margin, v.delay_margin = mg.jitter, mg.delay
+        if not mg.note:  # else not computed (a delay line beyond the dense analysis)
+            v.jitter_margin, v.delay_margin = mg.jitter, mg.delay
         v.margins = mg.as_dict()
     eq_all = [r.value for r in spec_e.roots for _ in range(r.multiplicity)]
 

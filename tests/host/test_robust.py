@@ -384,3 +384,17 @@ def test_shipped_loop_stays_stable_with_jitter_below_its_margin():
         run = simulate(s2, cfg)
         ts = robust.settling_time(s2, run)
         assert run.status == "ok" and math.isfinite(ts) and ts > base
+
+
+def test_margins_of_a_delay_line_beyond_the_dense_analysis_are_not_computed():
+    """A 5000-sample delay line (the shipped long-delay PR scenario): the analysed loop is larger
+    than timing.MAX_STATES, so both margins are nan with the reason, quickly, never attempted."""
+    from tauctl.quantize import quantize
+    from tauctl.timing import MAX_STATES, margins
+
+    sc = scenario.load(PD.parent / "ochoa2019-pr-sigma-star-long-delay.toml")
+    m = margins(sc, quantize(sc))
+    assert math.isnan(m.jitter) and math.isnan(m.delay)
+    assert f"beyond the dense analysis's {MAX_STATES}" in m.note
+    d = m.as_dict()
+    assert d["jitter_margin"] is None and d["delay_margin"] is None and d["note"] == m.note

@@ -21,17 +21,26 @@ class TauctlError(Exception):
     """Base class; the CLI prints ``error: <message>`` and exits with status 2."""
 
 
-class ScenarioError(TauctlError, ValueError):
-    """A scenario or input file is invalid; the message names the field and what was expected."""
+class FieldError(TauctlError):
+    """An input named by ``field`` is not what was expected: ``<field>: expected <what>, got
+    <value>`` (the value shown with ``show``: ``repr`` for what the user typed, ``str`` for an
+    estimate in words)."""
 
-    def __init__(self, field: str, expected: str, got: object = None) -> None:
+    def __init__(self, field: str, expected: str, got: object = None, *, show=repr) -> None:
         self.field = field
         self.expected = expected
         self.got = got
         msg = f"{field}: expected {expected}"
         if got is not None:
-            msg += f", got {got!r}"
+            msg += f", got {show(got)}"
         super().__init__(msg)
+
+
+class ScenarioError(FieldError, ValueError):
+    """A scenario or input file is invalid; the message names the field and what was expected."""
+
+    def __init__(self, field: str, expected: str, got: object = None) -> None:
+        super().__init__(field, expected, got)
 
 
 class ModelError(TauctlError, ValueError):
@@ -50,7 +59,7 @@ class LinkError(TauctlError, RuntimeError):
     """LCM or CAN link failure (bad frame, missing interface, ...)."""
 
 
-class BudgetError(TauctlError, ValueError):
+class BudgetError(FieldError, ValueError):
     """An analysis would need more memory than the budget (:mod:`tauctl.budget`); refused before
     anything is allocated. The message names the input that sets the size (``controller.tau``,
     ``loop.rate``, ``--count`` ...), what fits, and the estimate."""
@@ -64,15 +73,9 @@ class BudgetError(TauctlError, ValueError):
         need: float | None = None,
         budget: int | None = None,
     ) -> None:
-        self.field = field
-        self.expected = expected
-        self.got = got
         self.need = need
         self.budget = budget
-        msg = f"{field}: expected {expected}"
-        if got is not None:
-            msg += f", got {got}"
-        super().__init__(msg)
+        super().__init__(field, expected, got, show=str)
 
 
 class OutputError(TauctlError, OSError):

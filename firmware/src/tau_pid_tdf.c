@@ -24,6 +24,12 @@ static inline void isum_set(tau_pid_tdf_t *c, int64_t v)
     c->isum_b = (int64_t)((uint64_t)v + ((uint64_t)(uint32_t)c->ihi << 32));
 }
 
+/* The range bound of the accumulator (see tau_ctl.h), from its two words. */
+static inline uint64_t span_of(const tau_pid_tdf_t *c)
+{
+    return ((uint64_t)c->span_hi << 32) | c->span_lo;
+}
+
 static inline void acc0_set(tau_pid_tdf_t *c, int64_t a)
 {
     c->acc0 = a;
@@ -143,7 +149,8 @@ static tau_err_t derive(tau_pid_tdf_t *c, const tau_pid_tdf_cfg_t *cfg)
     tau_ctl_narrow_t nw;
     tau_ctl_narrow_setup(&nw, (uint32_t)S, cfg->u_min, cfg->u_max);
     c->acc0_nb = nw.acc0;
-    c->span = nw.span;
+    c->span_hi = (uint32_t)(nw.span >> 32);
+    c->span_lo = (uint32_t)nw.span;
     c->t_base = nw.t_base;
     c->t_lo = nw.t_lo;
     c->mul = nw.mul; /* s <= 28: nw.sh is 0 */
@@ -356,8 +363,10 @@ static inline int32_t filt_out(int64_t dfilt_b)
 /* Every step the kernels do not take (the first one, one after set_cfg or a step with status
  * bits, while the line fills, and any step where an intermediate saturates): the whole law
  * with every check; reopens the gate. */
-static __attribute__((noinline)) int32_t step_full(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+static __attribute__((noinline)) int32_t step_full(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,
+                                                   int32_t y_prev_unused)
 {
+    (void)y_prev_unused; /* c->y_prev (the dispatch's copy of it) */
     uint32_t st = c->pending;
     if (st != 0u) {
         if (st & PEND_FIRST) {
@@ -396,7 +405,7 @@ static __attribute__((noinline)) int32_t step_full(tau_pid_tdf_t *c, tau_q31_t r
     acc = tau_ctl_smlal(acc, alpha_d, c->m_0);
     acc = add_integral(acc, isum, c->m_i);
     int32_t u;
-    if (tau_ctl_in_range(acc, c->span)) {
+    if (tau_ctl_in_range(acc, span_of(c))) {
         u = tau_ctl_shift(acc, c->mul, 0u, c->base);
         isum = tau_ctl_smlal(isum, alpha, c->pk); /* forward Euler: I[n+1] = I[n] − ki·α[n] */
         if (isum_out(isum, c->ihi, c->ihi2)) {
@@ -431,13 +440,21 @@ static __attribute__((noinline)) int32_t kernel_saturated(tau_pid_tdf_t *c, int3
     return u;
 }
 
-/* The kernels' new integrator sum may be beyond its bound: clamp it as in the full step. */
-static __attribute__((noinline)) int32_t kernel_isum(tau_pid_tdf_t *c, int32_t u, uint32_t ilo,
-                                                     uint32_t ihb)
+/* The state from the kernels' pointer to its span_hi word (where their loads leave it). */
+static inline tau_pid_tdf_t *state_of(const uint32_t *q)
 {
-    int64_t isum = (int64_t)((((uint64_t)ihb << 32) | ilo) - ((uint64_t)(uint32_t)c->ihi << 32));
+    return (tau_pid_tdf_t *)(void *)((char *)(uintptr_t)q - offsetof(tau_pid_tdf_t, span_hi));
+}
+
+/* The kernels' new integrator sum, already stored, may be beyond its bound: clamp it as in the
+ * full step; the output from the in-range accumulator (ahi:alo). */
+static __attribute__((noinline)) int32_t kernel_isum(const uint32_t *q, uint32_t alo, uint32_t ahi)
+{
+    tau_pid_tdf_t *c = state_of(q);
+    int64_t isum = isum_of(c);
     int64_t cl = isum_clamp(c, isum);
     isum_set(c, cl);
+    int32_t u = tau_ctl_shift((int64_t)(((uint64_t)ahi << 32) | alo), c->mul, 0u, c->base);
     c->u_last = u;
     if (cl != isum) {
         c->status = TAU_STATUS_SAT_INT;
@@ -446,41 +463,142 @@ static __attribute__((noinline)) int32_t kernel_isum(tau_pid_tdf_t *c, int32_t u
     return u;
 }
 
-/* span's high word and mul (adjacent words) into sh, mul, once v (the accumulator's high word)
- * exists: the load then does not hold two registers across the sums. */
+/* The kernels' constant and state loads on the M4: acc0k, m_p, m_d, m_0, m_i and isum_b are
+ * 8 adjacent words (one LDM into r4..r11, leaving its base at span_hi), span_hi, mul, base, pk
+ * and ihi2 the next 5 (one LDM from there into r6..r9 and ip, once m_p..m_i are used). GCC
+ * neither forms LDM from C nor lets an asm name a register list, so the registers are bound
+ * (local register variables, as GCC documents for asm operands). Elsewhere plain loads: the same
+ * values. */
 #if defined(__GNUC__) && defined(__thumb2__)
-typedef char tau_pid_tdf_span_mul[(offsetof(tau_pid_tdf_t, mul) ==
-                                   offsetof(tau_pid_tdf_t, span) + 8u) ? 1 : -1];
-#define LOAD_AFTER(sh, mul, c, v)                                                                \
-    __asm__("ldrd %0, %1, [%2, %3]"                                                            \
-            : "=r"(sh), "=r"(mul)                                                              \
-            : "r"(c), "i"(offsetof(tau_pid_tdf_t, span) + 4u), "m"(*(c)), "r"(v))
-#else
-#define LOAD_AFTER(sh, mul, c, v)                                                                \
+typedef char tau_pid_tdf_ldm_layout[(offsetof(tau_pid_tdf_t, m_p) == offsetof(tau_pid_tdf_t, acc0k) + 8u &&
+                                     offsetof(tau_pid_tdf_t, m_d) == offsetof(tau_pid_tdf_t, acc0k) + 12u &&
+                                     offsetof(tau_pid_tdf_t, m_0) == offsetof(tau_pid_tdf_t, acc0k) + 16u &&
+                                     offsetof(tau_pid_tdf_t, m_i) == offsetof(tau_pid_tdf_t, acc0k) + 20u &&
+                                     offsetof(tau_pid_tdf_t, isum_b) == offsetof(tau_pid_tdf_t, acc0k) + 24u &&
+                                     offsetof(tau_pid_tdf_t, span_hi) == offsetof(tau_pid_tdf_t, acc0k) + 32u &&
+                                     offsetof(tau_pid_tdf_t, mul) == offsetof(tau_pid_tdf_t, acc0k) + 36u &&
+                                     offsetof(tau_pid_tdf_t, base) == offsetof(tau_pid_tdf_t, acc0k) + 40u &&
+                                     offsetof(tau_pid_tdf_t, pk) == offsetof(tau_pid_tdf_t, acc0k) + 44u &&
+                                     offsetof(tau_pid_tdf_t, ihi2) == offsetof(tau_pid_tdf_t, acc0k) + 48u)
+                                        ? 1
+                                        : -1];
+#define LOAD_SUMS(q, c, a0lo, a0hi, mp, md, m0, mi, ilo, ihb)                                    \
     do {                                                                                       \
-        (sh) = (uint32_t)((c)->span >> 32);                                                    \
+        register uint32_t l4_ __asm__("r4"), l5_ __asm__("r5"), l6_ __asm__("r6");             \
+        register uint32_t l7_ __asm__("r7"), l8_ __asm__("r8"), l9_ __asm__("r9");             \
+        register uint32_t l10_ __asm__("r10"), l11_ __asm__("r11");                            \
+        (q) = (const uint32_t *)(const void *)&(c)->acc0k;                                     \
+        __asm__("ldmia %0!, {r4, r5, r6, r7, r8, r9, r10, r11}"                                \
+                : "+r"(q), "=&r"(l4_), "=&r"(l5_), "=&r"(l6_), "=&r"(l7_), "=&r"(l8_),        \
+                  "=&r"(l9_), "=&r"(l10_), "=&r"(l11_)                                         \
+                : "m"(*(const uint32_t(*)[8])(q)));                                            \
+        (a0lo) = l4_;                                                                          \
+        (a0hi) = l5_;                                                                          \
+        (mp) = (int32_t)l6_;                                                                   \
+        (md) = (int32_t)l7_;                                                                   \
+        (m0) = (int32_t)l8_;                                                                   \
+        (mi) = l9_;                                                                            \
+        (ilo) = l10_;                                                                          \
+        (ihb) = l11_;                                                                          \
+    } while (0)
+#define LOAD_NARROW(q, c, sh, mul, base, pk, ihi2)                                               \
+    do {                                                                                       \
+        register uint32_t l6_ __asm__("r6"), l7_ __asm__("r7"), l8_ __asm__("r8");             \
+        register uint32_t l9_ __asm__("r9"), l12_ __asm__("ip");                               \
+        __asm__("ldmia %5, {r6, r7, r8, r9, ip}"                                               \
+                : "=r"(l6_), "=r"(l7_), "=r"(l8_), "=r"(l9_), "=r"(l12_)                       \
+                : "r"(q), "m"(*(const uint32_t(*)[5])(q)));                                    \
+        (sh) = l6_;                                                                            \
+        (mul) = l7_;                                                                           \
+        (base) = (int32_t)l8_;                                                                 \
+        (pk) = (int32_t)l9_;                                                                   \
+        (ihi2) = l12_;                                                                         \
+    } while (0)
+/* isum_b = ihb·2^32 + ilo, addressed from q (8 bytes below span_hi): one STRD */
+typedef char tau_pid_tdf_isum_q[(offsetof(tau_pid_tdf_t, span_hi) == offsetof(tau_pid_tdf_t, isum_b) + 8u) ? 1 : -1];
+#define STORE_ISUM(q, ilo, ihb)                                                                 \
+    __asm__("strd %1, %2, [%3, #-8]"                                                           \
+            : "=m"(*(uint32_t(*)[2])(uintptr_t)((q) - 2))                                      \
+            : "r"(ilo), "r"(ihb), "r"(q))
+#else
+#define STORE_ISUM(q, ilo, ihb) (state_of(q)->isum_b = (int64_t)(((uint64_t)(ihb) << 32) | (ilo)))
+#define LOAD_SUMS(q, c, a0lo, a0hi, mp, md, m0, mi, ilo, ihb)                                    \
+    do {                                                                                       \
+        (q) = &(c)->span_hi;                                                                   \
+        (a0lo) = (uint32_t)(uint64_t)(c)->acc0k;                                               \
+        (a0hi) = (uint32_t)((uint64_t)(c)->acc0k >> 32);                                       \
+        (mp) = (c)->m_p;                                                                       \
+        (md) = (c)->m_d;                                                                       \
+        (m0) = (c)->m_0;                                                                       \
+        (mi) = (c)->m_i;                                                                       \
+        (ilo) = (uint32_t)(uint64_t)(c)->isum_b;                                               \
+        (ihb) = (uint32_t)((uint64_t)(c)->isum_b >> 32);                                       \
+    } while (0)
+#define LOAD_NARROW(q, c, sh, mul, base, pk, ihi2)                                               \
+    do {                                                                                       \
+        (void)(q);                                                                             \
+        (sh) = (c)->span_hi;                                                                   \
         (mul) = (c)->mul;                                                                      \
-        (void)(v);                                                                             \
+        (base) = (c)->base;                                                                    \
+        (pk) = (c)->pk;                                                                        \
+        (ihi2) = (c)->ihi2;                                                                    \
     } while (0)
 #endif
 
+#if defined(__GNUC__) && defined(__thumb2__)
+#define KERNEL_ALPHA(v) register int32_t v __asm__("lr")
+#else
+#define KERNEL_ALPHA(v) int32_t v
+#endif
+
+/* (hi:lo) += a·b written out where a may be a register variable (an inline function's
+ * parameter would be a copy, free of the binding); the same as tau_ctl_smlal_w. */
+#if defined(__GNUC__) && defined(__thumb2__)
+#define SMLAL_W(lo, hi, a, b) __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b))
+#else
+#define SMLAL_W(lo, hi, a, b) tau_ctl_smlal_w(&(lo), &(hi), (a), (b))
+#endif
+
+/* α = y − r, d = y − y_prev and e = d − df into *a, *d, *e: true when one of them overflows
+ * int32 (the later ones are then unspecified). On the M4 SUBS and two SUBSVC in one IT block,
+ * so one branch on V decides all three; elsewhere three exact overflow tests. */
+static inline bool sub3_ovf(int32_t y, int32_t r, int32_t yp, int32_t df, int32_t *a, int32_t *d,
+                            int32_t *e)
+{
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__GCC_ASM_FLAG_OUTPUTS__)
+    bool v;
+    __asm__("subs %0, %4, %5\n\t"
+            "itt vc\n\t"
+            "subsvc %1, %4, %6\n\t"
+            "subsvc %2, %1, %7"
+            : "=&r"(*a), "=&r"(*d), "=&r"(*e), "=@ccvs"(v)
+            : "r"(y), "r"(r), "r"(yp), "r"(df));
+    return v;
+#else
+    bool o = tau_ctl_sub_ovf(y, r, a);
+    o |= tau_ctl_sub_ovf(y, yp, d);
+    o |= tau_ctl_sub_ovf(*d, df, e);
+    return o;
+#endif
+}
+
 /* The kernels' accumulator at or above span's high word: in range (the band below span), the
  * narrowing and the integrator as in the kernel; else the saturated completion. */
-static __attribute__((noinline)) int32_t kernel_band(tau_pid_tdf_t *c, int32_t alpha,
+static __attribute__((noinline)) int32_t kernel_band(const uint32_t *q, int32_t alpha,
                                                      uint32_t alo, uint32_t ahi)
 {
+    tau_pid_tdf_t *c = state_of(q);
     int64_t acc = (int64_t)(((uint64_t)ahi << 32) | alo);
-    if (!tau_ctl_in_range(acc, c->span)) {
+    if (!tau_ctl_in_range(acc, span_of(c))) {
         return kernel_saturated(c, alpha, acc);
     }
-    int32_t u = tau_ctl_shift(acc, c->mul, 0u, c->base);
     uint32_t ilo = (uint32_t)(uint64_t)c->isum_b, ihb = (uint32_t)((uint64_t)c->isum_b >> 32);
     tau_ctl_smlal_w(&ilo, &ihb, alpha, c->pk);
-    if (ihb > c->ihi2) {
-        return kernel_isum(c, u, ilo, ihb);
-    }
     c->isum_b = (int64_t)(((uint64_t)ihb << 32) | ilo);
-    return u;
+    if (ihb > c->ihi2) {
+        return kernel_isum(q, alo, ahi);
+    }
+    return tau_ctl_shift(acc, c->mul, 0u, c->base);
 }
 
 /* The step while the gate is open (no pending bits, the line valid, the last status 0): the
@@ -491,49 +609,64 @@ static __attribute__((noinline)) int32_t kernel_band(tau_pid_tdf_t *c, int32_t a
  * line completions. Otherwise nothing but the state the law updates is written: no fill count,
  * no status (it is 0 already). */
 static inline __attribute__((always_inline)) int32_t kernel(tau_pid_tdf_t *c, tau_q31_t r,
-                                                            tau_q31_t y, const bool filt,
-                                                            const bool dshift)
+                                                            tau_q31_t y, tau_q31_t y_prev,
+                                                            const bool filt, const bool dshift)
 {
-    int32_t alpha, d, y_prev, df;
-    if (tau_ctl_sub_ovf(y, r, &alpha)) {
-        return step_full(c, r, y);
-    }
-    TAU_CTL_LDRD(y_prev, df, c, y_prev, df);
-    if (tau_ctl_sub_ovf(y, y_prev, &d)) {
-        return step_full(c, r, y);
-    }
-    int32_t dl = d;
-    if (dshift) {
-        uint32_t dsh = c->dsh;
-        dl = (int32_t)((uint32_t)d << dsh);
-        if ((dl >> dsh) != d) {
-            return step_full(c, r, y);
+    int32_t a0, d, df;
+    int32_t dl;
+    if (filt && !dshift) {
+        int32_t e, beta;
+        TAU_CTL_LDRD(df, beta, c, df, d_beta);
+        if (sub3_ovf(y, r, y_prev, df, &a0, &d, &e)) {
+            return step_full(c, r, y, y_prev);
         }
-    }
-    if (filt) {
-        int32_t e;
-        if (tau_ctl_sub_ovf(dl, df, &e)) {
-            return step_full(c, r, y);
-        }
-        int64_t f = c->dfilt_b + (int64_t)e * c->d_beta;
-        TAU_CTL_ST64(f, c, dfilt_b);
-        df = filt_out(f);
+        uint32_t flo, fhi;
+        TAU_CTL_LD64W(flo, fhi, c, dfilt_b);
+        tau_ctl_smlal_w(&flo, &fhi, e, beta);
+        TAU_CTL_ST64W(flo, fhi, c, dfilt_b);
+        df = filt_out((int64_t)(((uint64_t)fhi << 32) | flo));
     } else {
-        df = dl;
+        if (tau_ctl_sub_ovf(y, r, &a0) || tau_ctl_sub_ovf(y, y_prev, &d)) {
+            return step_full(c, r, y, y_prev);
+        }
+        dl = d;
+        if (dshift) {
+            uint32_t dsh = c->dsh;
+            dl = (int32_t)((uint32_t)d << dsh);
+            if ((dl >> dsh) != d) {
+                return step_full(c, r, y, y_prev);
+            }
+        }
+        if (filt) {
+            int32_t e, beta;
+            TAU_CTL_LDRD(df, beta, c, df, d_beta);
+            if (tau_ctl_sub_ovf(dl, df, &e)) {
+                return step_full(c, r, y, y_prev);
+            }
+            uint32_t flo, fhi;
+            TAU_CTL_LD64W(flo, fhi, c, dfilt_b);
+            tau_ctl_smlal_w(&flo, &fhi, e, beta);
+            TAU_CTL_ST64W(flo, fhi, c, dfilt_b);
+            df = filt_out((int64_t)(((uint64_t)fhi << 32) | flo));
+        } else {
+            df = dl;
+        }
     }
     TAU_CTL_STRD(y, df, c, y_prev, df);
+    /* α stays live across both LDMs (r4..r11, then r6..r9 and ip): kept in lr on the M4 */
+    KERNEL_ALPHA(alpha) = a0;
     int32_t alpha_d;
     TAU_CTL_DELAY_STEP_VALID(alpha_d, c, delay, alpha);
+    const uint32_t *q;
     uint32_t alo, ahi, ilo, ihb, m_i;
     int32_t m_p, m_d, m_0;
-    TAU_CTL_LD64W(alo, ahi, c, acc0k);
-    TAU_CTL_LDRD(m_p, m_d, c, m_p, m_d);
-    tau_ctl_smlal_w(&alo, &ahi, alpha, m_p);
+    LOAD_SUMS(q, c, alo, ahi, m_p, m_d, m_0, m_i, ilo, ihb);
+    /* from here on the state is addressed from q (at span_hi): c need not stay live across the
+     * loads */
+    SMLAL_W(alo, ahi, alpha, m_p);
     tau_ctl_smlal_w(&alo, &ahi, df, m_d);
-    TAU_CTL_LDRD(m_0, m_i, c, m_0, m_i);
     tau_ctl_smlal_w(&alo, &ahi, alpha_d, m_0);
     /* + ki·Σα: UMULL + UMAAL on the biased integrator (see isum_of), exact */
-    TAU_CTL_LD64W(ilo, ihb, c, isum_b);
     uint32_t xlo = (uint32_t)(((uint64_t)ilo * m_i) >> 32), xhi = alo;
     tau_ctl_umaal(&xlo, &xhi, ihb, m_i);
     alo = xlo;
@@ -542,40 +675,42 @@ static inline __attribute__((always_inline)) int32_t kernel(tau_pid_tdf_t *c, ta
      * band of one high word, and beyond) is decided exactly out of line */
     uint32_t span_hi, mul, ihi2;
     int32_t base, pk;
-    LOAD_AFTER(span_hi, mul, c, ahi);
+    LOAD_NARROW(q, c, span_hi, mul, base, pk, ihi2);
     if (ahi >= span_hi) {
-        return kernel_band(c, alpha, alo, ahi);
+        return kernel_band(q, alpha, alo, ahi);
     }
-    base = c->base;
-    int32_t u = (int32_t)(ahi * mul + (uint32_t)(((uint64_t)alo * mul) >> 32) + (uint32_t)base);
-    TAU_CTL_LDRD(pk, ihi2, c, pk, ihi2);
     /* forward Euler: I[n+1] = I[n] − ki·α[n], on the two words */
-    tau_ctl_smlal_w(&ilo, &ihb, alpha, pk);
+    SMLAL_W(ilo, ihb, alpha, pk);
+    STORE_ISUM(q, ilo, ihb);
     if (ihb > ihi2) { /* beyond the bound (cheap test; kernel_isum clamps exactly) */
-        return kernel_isum(c, u, ilo, ihb);
+        return kernel_isum(q, alo, ahi);
     }
-    TAU_CTL_ST64W(ilo, ihb, c, isum_b);
-    return u; /* u_last is not stored: see last_output() */
+    return (int32_t)(ahi * mul + (uint32_t)(((uint64_t)alo * mul) >> 32) + (uint32_t)base);
+    /* u_last is not stored: see last_output() */
 }
 
-static __attribute__((noinline)) int32_t kernel_f0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+static __attribute__((noinline)) int32_t kernel_f0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,
+                                                   tau_q31_t y_prev)
 {
-    return kernel(c, r, y, true, false);
+    return kernel(c, r, y, y_prev, true, false);
 }
 
-static __attribute__((noinline)) int32_t kernel_fs(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+static __attribute__((noinline)) int32_t kernel_fs(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,
+                                                   tau_q31_t y_prev)
 {
-    return kernel(c, r, y, true, true);
+    return kernel(c, r, y, y_prev, true, true);
 }
 
-static __attribute__((noinline)) int32_t kernel_n0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+static __attribute__((noinline)) int32_t kernel_n0(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,
+                                                   tau_q31_t y_prev)
 {
-    return kernel(c, r, y, false, false);
+    return kernel(c, r, y, y_prev, false, false);
 }
 
-static __attribute__((noinline)) int32_t kernel_ns(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
+static __attribute__((noinline)) int32_t kernel_ns(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,
+                                                   tau_q31_t y_prev)
 {
-    return kernel(c, r, y, false, true);
+    return kernel(c, r, y, y_prev, false, true);
 }
 
 /* Select the next step: a kernel while nothing is pending, the line is valid and the last
@@ -613,19 +748,21 @@ static int32_t last_output(const tau_pid_tdf_t *c)
 }
 
 #if defined(__GNUC__) && defined(__thumb2__)
-/* A tail call through c->step in two instructions; the same as the C form below. */
-typedef char tau_pid_tdf_step_first[(offsetof(tau_pid_tdf_t, step) == 0u) ? 1 : -1];
+/* A tail call through c->step in two instructions, handing it y_prev (the next word) in r3; the
+ * same as the C form below. */
+typedef char tau_pid_tdf_step_first[(offsetof(tau_pid_tdf_t, step) == 0u &&
+                                     offsetof(tau_pid_tdf_t, y_prev) == 4u) ? 1 : -1];
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 __attribute__((naked)) tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
 {
-    __asm__("ldr ip, [r0]\n\t"
+    __asm__("ldrd ip, r3, [r0]\n\t"
             "bx ip");
 }
 #pragma GCC diagnostic pop
 #else
 tau_q31_t tau_pid_tdf_step(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y)
 {
-    return c->step(c, r, y);
+    return c->step(c, r, y, c->y_prev);
 }
 #endif

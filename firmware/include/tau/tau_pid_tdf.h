@@ -81,12 +81,19 @@ typedef struct {
 } tau_pid_tdf_cfg_t;
 
 /* State. Fields are private; read `status` only. The kernels' constants and state come first,
- * in LDRD pairs for the Cortex-M4 (firmware/src/tau_ctl.h). */
+ * laid out for the Cortex-M4 loads (firmware/src/tau_pid_tdf.c, tau_ctl.h): the step pointer and
+ * y_prev are the dispatch's one LDRD; df, d_beta and the filter state are LDRD pairs; acc0k
+ * through isum_b are one LDM of 8 words, followed by the 5 words span_hi..ihi2 (one LDM from
+ * where the first one left its base). */
 typedef struct tau_pid_tdf_state {
-    /* the step the next call runs (a kernel while its gate is open, else the full step) */
-    int32_t (*step)(struct tau_pid_tdf_state *c, int32_t r, int32_t y);
+    /* the step the next call runs (a kernel while its gate is open, else the full step); it
+     * receives y_prev as its fourth argument */
+    int32_t (*step)(struct tau_pid_tdf_state *c, int32_t r, int32_t y, int32_t y_prev);
     tau_q31_t y_prev;
     tau_q31_t df;          /* filtered, pre-scaled derivative of the last step */
+    tau_q31_t d_beta;
+    int64_t dfilt_b;       /* derivative filter state, Q31.31 of the pre-scaled d, plus 2^30
+                              (the rounding bias, so that df = dfilt_b >> 31) */
     int64_t acc0k;         /* the kernels' accumulator start: acc0 − ihi·m_i (the integrator's
                               bias, see isum_b) */
     int32_t m_p, m_d;      /* −(kp+K0), −kd mantissas */
@@ -94,16 +101,14 @@ typedef struct tau_pid_tdf_state {
     uint32_t m_i;          /* |ki| mantissa, normalised to [2^30, 2^31) (or denormalised) */
     int64_t isum_b;        /* Σ α·2^k (exact) + ihi·2^32: the high word is in [0, 2·ihi] while
                               |Σ| is within its bound, so it is an unsigned UMAAL operand */
-    int64_t dfilt_b;       /* derivative filter state, Q31.31 of the pre-scaled d, plus 2^30
-                              (the rounding bias, so that df = dfilt_b >> 31) */
-    uint64_t span;         /* output in range iff acc < span (unsigned) */
+    uint32_t span_hi;      /* output in range iff acc < span_hi·2^32 + span_lo (unsigned) */
     uint32_t mul;          /* narrowing (s <= 28: no shift) */
     int32_t base;
     int32_t pk;            /* ±2^k: integrator increment factor (sign of −ki) */
     uint32_t ihi2;         /* 2·ihi */
+    uint32_t span_lo;
     int32_t ihi;           /* integrator bound, high word */
     int64_t acc0;          /* accumulator start: rounding, clamp offset and the bias part of I */
-    tau_q31_t d_beta;
     uint32_t dsh;          /* derivative pre-scale s − s_d */
     tau_q31_t u_last;      /* output of the last step when it was not a kernel step (the
                               bumpless target, see last_output() in the .c) */

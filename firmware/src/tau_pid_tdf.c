@@ -713,28 +713,53 @@ static __attribute__((noinline)) int32_t kernel_ns(tau_pid_tdf_t *c, tau_q31_t r
     return kernel(c, r, y, y_prev, false, true);
 }
 
-/* Select the next step: a kernel while nothing is pending, the line is valid and the last
- * status was 0, else step_full. */
+/* A step with the gate open but the last status not 0 (the step after one that raised a bit,
+ * e.g. the BUMPLESS step after set_cfg): the status goes back to 0 and the kernel runs, its
+ * rare paths writing the status as they do. The kernel's early hand-over to step_full happens
+ * before it writes anything, and step_full does not read the last status. */
+#define KERNEL_CLEAR(name, k)                                                                  \
+    static __attribute__((noinline)) int32_t name(tau_pid_tdf_t *c, tau_q31_t r, tau_q31_t y,   \
+                                                  tau_q31_t y_prev)                            \
+    {                                                                                          \
+        c->status = 0u;                                                                        \
+        c->step = k;                                                                           \
+        return k(c, r, y, y_prev);                                                             \
+    }
+KERNEL_CLEAR(kernel_f0_clear, kernel_f0)
+KERNEL_CLEAR(kernel_fs_clear, kernel_fs)
+KERNEL_CLEAR(kernel_n0_clear, kernel_n0)
+KERNEL_CLEAR(kernel_ns_clear, kernel_ns)
+
+/* Select the next step: while nothing is pending and the line is valid a kernel (through its
+ * status-clearing entry when the last status was not 0), else step_full. */
 static void gate(tau_pid_tdf_t *c)
 {
-    if (c->pending != 0u || c->status != 0u || !c->delay.valid) {
+    const bool clear = c->status != 0u;
+    if (c->pending != 0u || !c->delay.valid) {
         c->step = step_full;
     } else if (c->d_beta != TAU_Q31_MAX) {
-        c->step = (c->dsh != 0u) ? kernel_fs : kernel_f0;
+        if (c->dsh != 0u) {
+            c->step = clear ? kernel_fs_clear : kernel_fs;
+        } else {
+            c->step = clear ? kernel_f0_clear : kernel_f0;
+        }
+    } else if (c->dsh != 0u) {
+        c->step = clear ? kernel_ns_clear : kernel_ns;
     } else {
-        c->step = (c->dsh != 0u) ? kernel_ns : kernel_n0;
+        c->step = clear ? kernel_n0_clear : kernel_n0;
     }
 }
 
 /* The output of the last step, u[n] (set_cfg's bumpless target). The kernels do not store it:
- * while the gate is open, the last step ended in range with a plain integrator increment (any
- * clamp, saturation or bound sets a status bit and closes the gate; init, reset and set_cfg
- * close it too), so u[n] is the narrowed sum of its terms, recomputed here from the state that
- * step left: α[n] and α[n−N] in the line, df[n], and Σα before the increment. Otherwise the
- * step that closed the gate, or step_full, stored it. */
+ * while the gate is open with the status 0, the last step ended in range with a plain
+ * integrator increment (any clamp, saturation or bound sets a status bit, which closes the
+ * gate or selects a status-clearing entry; init, reset and set_cfg close it too), so u[n] is
+ * the narrowed sum of its terms, recomputed here from the state that step left: α[n] and
+ * α[n−N] in the line, df[n], and Σα before the increment. Otherwise the step that raised the
+ * bit, or step_full, stored it. */
 static int32_t last_output(const tau_pid_tdf_t *c)
 {
-    if (c->step == step_full) {
+    if (c->step == step_full || c->status != 0u) {
         return c->u_last;
     }
     int32_t alpha = tau_delay_tap(&c->delay, 0u);

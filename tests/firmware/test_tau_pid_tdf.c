@@ -530,6 +530,40 @@ static void test_pid_tdf_rejects_bad_configs_with_their_error_codes(void **state
     assert_int_equal(tau_pid_tdf_set_cfg(&c, NULL), TAU_ERR_NULL);
 }
 
+/* A gain change right after saturated steps: the bumpless target is the last output as
+ * written, u_max, not the unclamped sum (the step after a saturated one clears its status and
+ * runs the kernel; the output it stored must still be the one set_cfg reproduces). Pure P + I,
+ * kp = 1: alpha = -2^30 gives u* = 2^30 > u_max = 2^28. With the same gains swapped in, the
+ * next step on the same inputs gives exactly u_max again, in range (BUMPLESS, no SAT_OUT);
+ * a target taken from the unclamped sum would give 2^30 there, clamped with SAT_OUT. */
+static void test_pid_tdf_bumpless_after_saturation_targets_the_clamped_output(void **state)
+{
+    (void)state;
+    tau_pid_tdf_cfg_t cfg = {0};
+    cfg.kp = gain(1 << 30, 30);
+    cfg.ki = gain(1 << 30, 40);
+    cfg.delay = 1;
+    cfg.u_min = -(1 << 28);
+    cfg.u_max = 1 << 28;
+    cfg.d_beta = TAU_Q31_MAX;
+    cfg.aw = TAU_PID_TDF_AW_CONDITIONAL;
+    int32_t buf[2];
+    tau_pid_tdf_t c;
+    assert_int_equal(tau_pid_tdf_init(&c, &cfg, buf, 2), TAU_OK);
+    for (int n = 0; n < 4; n++) {
+        assert_int_equal(tau_pid_tdf_step(&c, 0, -(1 << 30)), 1 << 28);
+        if (n > 0) {
+            assert_true(c.status & TAU_STATUS_SAT_OUT);
+        }
+    }
+    assert_int_equal(tau_pid_tdf_set_cfg(&c, &cfg), TAU_OK);
+    assert_int_equal(tau_pid_tdf_step(&c, 0, -(1 << 30)), 1 << 28);
+    assert_int_equal(c.status, TAU_PID_TDF_STATUS_BUMPLESS);
+    /* the bit lasts one step (the integral, -ki·alpha > 0 per step, then saturates again) */
+    assert_int_equal(tau_pid_tdf_step(&c, 0, -(1 << 30)), 1 << 28);
+    assert_int_equal(c.status & TAU_PID_TDF_STATUS_BUMPLESS, 0);
+}
+
 /* Turning the derivative filter on with set_cfg restarts it from the current df (bumpless):
  * before, it resumed from the state it had when it was turned off, so df jumped, and when that
  * stale state was large the filter output wrapped around instead of saturating. Here the filter
@@ -589,6 +623,7 @@ int main(void)
         cmocka_unit_test(test_pid_tdf_extreme_inputs_never_overflow),
         cmocka_unit_test(test_pid_tdf_rejects_bad_configs_with_their_error_codes),
         cmocka_unit_test(test_pid_tdf_filter_turned_on_restarts_from_current_derivative),
+        cmocka_unit_test(test_pid_tdf_bumpless_after_saturation_targets_the_clamped_output),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

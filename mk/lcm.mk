@@ -144,6 +144,9 @@ $(MCAP_NODE_STAMP): tests/mcap-node/package.json tests/mcap-node/package-lock.js
 ## mcap-node: install @mcap/core for the independent MCAP reader test (npm ci into build/mcap-node)
 mcap-node: $(MCAP_NODE_STAMP)
 
+# the Python tests include the @mcap/core reader test: make pytest installs it as make test does
+pytest: $(MCAP_NODE_STAMP)
+
 ## bench-mcap: LCM log -> MCAP conversion rate (events/s) -> build/bench.d/mcap.json
 bench-mcap: $(SETUP_STAMP) $(LCM_GEN_PY_STAMP)
 	@mkdir -p $(BUILD)/bench.d

@@ -964,9 +964,16 @@ def _sampled_refine(args: tuple[tuple[int, ...], list[float], int]) -> dict:
             dphi.append((phi_of(gp) - phi_of(gm)) / (2 * h))
         gscale = pb.scale[gidx]
 
+        lo = np.array([pb.free[i].lo for i in gidx])
+        hi = np.array([pb.free[i].hi for i in gidx])
+
         def fun(y):
+            # Evaluated at the projection onto the bounds, with the gradient of the projected
+            # function (zero across an active bound): the optimum may lie on a bound, and the
+            # sampled stage must still move along it.
+            pc = np.clip(y * gscale, lo, hi)
             p = base.copy()
-            p[gidx] = y * gscale
+            p[gidx] = pc
             sc2 = pb.feasible(p)
             if sc2 is None:
                 return _INF, None
@@ -985,6 +992,7 @@ def _sampled_refine(args: tuple[tuple[int, ...], list[float], int]) -> dict:
             den = yl.conj() @ xr
             g = np.array([float(((yl.conj() @ dp @ xr) / den / z).real) for dp in dphi])
             g = g / loop.Ts * gscale
+            g[pc != y * gscale] = 0.0
             if constrained:
                 if a >= 0:
                     return _INF, None
@@ -1011,7 +1019,7 @@ def _sampled_refine(args: tuple[tuple[int, ...], list[float], int]) -> dict:
         else:
             y, (a, _) = y0, fun(y0)
         p = base.copy()
-        p[gidx] = y * gscale
+        p[gidx] = np.clip(y * gscale, lo, hi)
     return {"delays": list(delays), "abscissa": float(a), "params": p.tolist(), "nfev": trace.nfev}
 
 

@@ -479,6 +479,23 @@ def _pencil(ts: np.ndarray, ys: np.ndarray, order: int, stride: int, dom: float)
     return [r.s for r in got if abs(r.s) > 1e-6 * max(1.0, abs(dom))]
 
 
+def _window_note(
+    sc: Scenario, res: simulate.SimResult, start: float, end: float, sel: np.ndarray
+) -> str:
+    """Where the identification looks. For a friction stage on a ramp, also the stage's velocity
+    there: the sampled model is the loop linearised about steady sliding (Gupta Eqs. 5-9), so a
+    window in which the velocity strays far from the sliding speed is not in its regime."""
+    text = f"identification window {start:.4g} … {end:.4g} s"
+    if sc.plant.model == "motion_stage" and sc.reference.kind == "ramp":
+        xd = res.col("X_dot")[sel]
+        text += (
+            f": stage velocity {float(np.min(xd)):.3g} … {float(np.max(xd)):.3g} m/s there "
+            f"(steady sliding at {sc.reference.velocity:.3g} m/s, about which the sampled model "
+            "is linearised)"
+        )
+    return text
+
+
 def _identify_and_compare(
     v: ScenarioVerdict, sc: Scenario, res: simulate.SimResult, cfg: FirmwareConfig
 ) -> None:
@@ -497,6 +514,8 @@ def _identify_and_compare(
     if sel.sum() < 50:
         v.checks.append(Check("identification window", False, f"only {sel.sum()} samples"))
         return
+    v.traces["identification_window"] = (start, end)
+    v.notes.append(_window_note(sc, res, start, end, sel))
     order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
     ident = _pencil(t[sel], _window_data(sc, res.col, res.col("ref"), sel), order, stride, dom)
     v.identified = ident

@@ -78,6 +78,17 @@ def test_friction_stage_settling_is_judged_on_a_step_on_the_slide():
     assert v.passed, [c for c in v.checks if not c.passed]
     settle = next(c for c in v.checks if c.name.startswith("settling time"))
     assert "linear-regime run" in settle.name
+    # The roots are identified from the start-up of the linear-regime run; the note states the
+    # stage's velocity over that window, which for this design stays within 25 % of the sliding
+    # speed the sampled model is linearised about (the velocity column of the run itself).
+    note = next(n for n in v.notes if n.startswith("identification window"))
+    start, end = v.traces["identification_window"]
+    assert f"window {start:.4g} … {end:.4g} s" in note
+    run = v.traces["lin"]
+    xd = run.col("X_dot")[(run.t >= start) & (run.t <= end)]
+    assert f"{xd.min():.3g} … {xd.max():.3g} m/s" in note
+    v0 = sc.reference.velocity
+    assert 0.75 * v0 < xd.min() and xd.max() < 1.25 * v0
 
 
 def test_verify_checks_hopf_amplitude_on_the_limit_cycle_scenario():

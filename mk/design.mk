@@ -8,7 +8,7 @@ design-test: host-native
 
 BENCH_STEPS += bench-design
 
-## bench-design: tauctl design time (wall, CPU) and optimum per paper case, tdcpy peer -> build/bench.d/design.json
+## bench-design: tauctl design time (wall, CPU) and optimum per paper case, verify on the PID+TDF designs, tdcpy peer -> build/bench.d/design.json
 bench-design: host-native
 	@mkdir -p $(BUILD)/bench.d
 	$(Q)$(PY) scripts/bench_design.py --out $(BUILD)/bench.d/design.json

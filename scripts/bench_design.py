@@ -12,6 +12,11 @@ abscissa of x' = A x + B K y(t - h) over the static gains K with scipy's L-BFGS-
 PD loop of szaksz2021-pd-stable (y = (x1, x1'), h = tau) from the shipped gains; both optima are
 evaluated with tauctl's certified engine.
 
+The PID+TDF designs are also written (``write_design``, as ``--out`` does), read back and run
+through :func:`tauctl.verify.verify_scenario`: the target of docs/design-tools.md asks that
+``tauctl verify`` pass on the designed file. Its verdict, the failing checks and the notes on
+the identification window are recorded with the case.
+
 Writes JSON {"design": {...}} to --out.
 """
 
@@ -22,6 +27,7 @@ import json
 import os
 import resource
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,8 +39,16 @@ CASES = [
     ("pd_szaksz_kp_kd", "szaksz2021-pd-stable", "kp,kd", {"starts": 4}),
     ("pr_ochoa_kr_tau_6starts", "ochoa2019-pr-table1-sigma2", "kr,tau", {"starts": 6}),
     ("receptance_araujo_tc1_f_g_ms1.75", "araujo2021-tc1-k", "f,g", {"ms_max": 1.75}),
-    ("pid_tdf_gupta_5_within3", "gupta2020-pid-tdf-stable", None, {"within": 3.0}),
+    ("pid_tdf_gupta_5_within3", "gupta2020-pid-tdf-stable", None, {"within": 3.0, "starts": 4}),
+    (
+        "pid_tdf_gupta_5_within3_robust_decay20",
+        "gupta2020-pid-tdf-stable",
+        None,
+        {"within": 3.0, "starts": 4, "objective": "robust", "decay_min": 20.0},
+    ),
 ]
+#: Cases whose written design is also run through tauctl verify (the PID+TDF target asks for it).
+VERIFIED = ("pid_tdf_",)
 
 
 def _cpu() -> float:
@@ -88,6 +102,25 @@ def _peer() -> dict:
     }
 
 
+def _verify_written(d, scen: str) -> dict:
+    """tauctl verify on the design as --out writes it (written, then read back)."""
+    from tauctl import scenario, verify
+    from tauctl.design import write_design
+
+    src = (ROOT / "scenarios" / f"{scen}.toml").read_text(encoding="utf-8")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_design(d, src, Path(tmp) / f"{scen}-designed.toml")
+        v = verify.verify_scenario(scenario.load(path))
+    return {
+        "passed": v.passed,
+        "failed": [{"check": c.name, "detail": c.detail} for c in v.failures()],
+        "sampled": [[z.real, z.imag] for z in v.sampled[:6]],
+        "identified": [[z.real, z.imag] for z in v.identified[:6]],
+        "window": [n for n in v.notes if n.startswith("identification window")],
+        "wall_s": v.wall_s,
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -123,6 +156,8 @@ def main() -> int:
             "starts": len(d.starts),
             "evaluations": sum(s.nfev for s in d.starts),
         }
+        if name.startswith(VERIFIED) and d.passed:
+            out["cases"][name]["verify"] = _verify_written(d, scen)
         print(f"bench-design: {name}: {json.dumps(out['cases'][name])}", file=sys.stderr)
     if not args.only or "peer" in args.only:
         out["peer_tdcpy"] = _peer()

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from tauctl import design, scenario
+from tauctl import design, scenario, verify
 from tauctl.charts import pd_quasipolynomial
 from tauctl.errors import ModelError, ScenarioError
 from tauctl.models import closed_loop, linear_plant
@@ -160,20 +160,57 @@ def test_receptance_tc1_twice_the_papers_decay_within_ms(receptance_design):
 
 @pytest.fixture(scope="module")
 def pid_design():
-    return design.design(_load("gupta2020-pid-tdf-stable"), within=3.0, starts=4, seed=1)
+    # `tauctl design gupta2020-pid-tdf-stable.toml --within 3 --objective robust --decay-min 20`:
+    # the smallest sensitivity peak among the points with abscissa <= -20 1/s.
+    return design.design(
+        _load("gupta2020-pid-tdf-stable"),
+        within=3.0,
+        objective="robust",
+        decay_min=20.0,
+        starts=4,
+        seed=1,
+    )
 
 
-def test_pid_tdf_gupta_within_a_factor_3(pid_design):
-    # Gupta, Wang and Barry 2020 stage, shipped stable point -5.93 +- 163.3j; target: continuous
-    # abscissa <= -20 1/s, the quantized sampled loop within 10 % of it.
+def test_pid_tdf_gupta_within_a_factor_3(pid_design, tmp_path):
+    # Gupta, Wang and Barry 2020 stage, shipped stable point -5.93 +- 163.3j; target: a design
+    # within a factor 3 of the shipped values whose continuous abscissa is -20 1/s or better and
+    # whose quantized sampled loop is within 10 % of it, both at the written design.
     d = pid_design
+    src = SC / "gupta2020-pid-tdf-stable.toml"
+    shipped = scenario.load(src).controller.params
+    for fp, v in zip(d.free, d.sampled_params, strict=True):
+        assert shipped[fp.name] / 3 <= v <= shipped[fp.name] * 3
+    out = design.write_design(d, src.read_text(encoding="utf-8"), tmp_path / "pid.toml")
+    sc = scenario.load(out)
+    a_c = design.continuous_abscissa(sc)[0]  # certified engine, members resolved
+    a_s = sampled_spectrum(sc, quantize(sc), count=4).roots[0].re  # quantize, then sample
+    assert a_c <= -20.0 and a_s <= -20.0
+    assert abs(a_s - a_c) <= 0.1 * abs(a_c)
+    assert a_c == pytest.approx(d.design_continuous_abscissa, rel=1e-6)
+    assert d.passed and d.ms < 2.0
+    # On the written file, verify's spectral and settling checks pass: the sampled roots lie
+    # within the rate-derived bound of the continuous ones, and the firmware's settling on the
+    # step on the slide is within 5 % of the linear prediction. (Its identification check does
+    # not pass on this plant's start-up window: docs/design-tools.md, PID+TDF.)
+    v = verify.verify_scenario(sc)
+    checks = {c.name.split(" (")[0]: c for c in v.checks}
+    assert checks["sampled vs continuous"].passed, checks["sampled vs continuous"].detail
+    settle = next(c for c in v.checks if c.name.startswith("settling time"))
+    assert settle.passed, settle.detail
+
+
+def test_pid_tdf_sampled_stage_follows_the_optimum_along_a_bound():
+    # Maximal decay on the same stage within a factor 3: the continuous optimum is a point where
+    # four roots share the abscissa, with ki on its bound. The sampled stage refines the gains
+    # on the firmware's loop at integer T; it must move along the active bound (evaluated at the
+    # projection) to get within 1 % of the continuous optimum (stuck at the bound: 15 % short).
+    d = design.design(_load("gupta2020-pid-tdf-stable"), within=3.0, starts=4, seed=1)
+    assert d.continuous_abscissa <= -20.0 and d.active_multiplicity >= 2 and d.passed
+    assert abs(d.sampled_abscissa - d.continuous_abscissa) <= 0.01 * abs(d.continuous_abscissa)
     shipped = _load("gupta2020-pid-tdf-stable").controller.params
     for fp, v in zip(d.free, d.sampled_params, strict=True):
         assert shipped[fp.name] / 3 <= v <= shipped[fp.name] * 3
-    assert d.continuous_abscissa <= -20.0
-    assert abs(d.sampled_abscissa - d.continuous_abscissa) <= 0.1 * abs(d.continuous_abscissa)
-    quantize(d.scenario)  # quantizable
-    assert d.passed
 
 
 def test_pd_maximal_decay_on_the_d_subdivision_chart():

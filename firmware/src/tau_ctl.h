@@ -165,6 +165,16 @@ static inline bool tau_ctl_sub_ovf(int32_t a, int32_t b, int32_t *r)
 #endif
 }
 
+/* A point that GCC's instruction scheduler moves nothing across (a volatile asm is a scheduling
+ * barrier; it touches no register and no memory, so it costs no instruction): a load placed
+ * after it is not hoisted ahead of the work before it, where it would only lengthen the live
+ * ranges and cost a spill. No effect on results. */
+#if defined(__GNUC__)
+#define TAU_CTL_SCHED_BARRIER() __asm__ volatile("")
+#else
+#define TAU_CTL_SCHED_BARRIER() ((void)0)
+#endif
+
 /* Leading zeros of x != 0 (CLZ). */
 static inline unsigned tau_ctl_clz(uint32_t x)
 {

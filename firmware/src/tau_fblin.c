@@ -58,6 +58,14 @@ tau_err_t tau_fblin_cfg_check(const tau_fblin_cfg_t *cfg)
     return TAU_OK;
 }
 
+/* The narrowing constants of a group shift s in [1, 32]. */
+static void group_consts(int8_t s, int64_t *acc0, uint32_t *mul, uint32_t *sh)
+{
+    *acc0 = (int64_t)((uint64_t)1 << (s - 1));
+    *mul = (uint32_t)(((uint64_t)1 << 32) >> s);
+    *sh = (uint32_t)(s - 1);
+}
+
 tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg)
 {
     if (f == NULL) {
@@ -68,11 +76,22 @@ tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg)
         return err;
     }
     f->cfg = cfg;
-    const int8_t sh[4] = {cfg->ang.s, cfg->z3_x3.s, cfg->z4_x4.s, cfg->v_u.s};
-    for (int g = 0; g < 4; g++) { /* s in [1, 32] (checked) */
-        f->grp[g].rnd = (uint32_t)1 << (sh[g] - 1);
-        f->grp[g].mul = (uint32_t)(((uint64_t)1 << 32) >> sh[g]);
+    uint32_t sh;
+    group_consts(cfg->ang.s, &f->ang_acc0, &f->ang_mul, &sh);
+    f->ang_m = cfg->ang.m;
+    group_consts(cfg->z3_x3.s, &f->z3_acc0, &f->z3_mul, &f->z3_sh);
+    f->z3_m[0] = cfg->z3_x3.m;
+    f->z3_m[1] = cfg->z3_s.m;
+    group_consts(cfg->z4_x4.s, &f->z4_acc0, &f->z4_mul, &f->z4_sh);
+    f->z4_m[0] = cfg->z4_x4.m;
+    f->z4_m[1] = cfg->z4_cw.m;
+    group_consts(cfg->v_u.s, &f->v_acc0, &f->v_mul, &f->v_sh);
+    const tau_gain_t *v[7] = {&cfg->v_u, &cfg->v_x2, &cfg->v_x3, &cfg->v_sw2,
+                              &cfg->v_s, &cfg->v_sc, &cfg->v_x3c};
+    for (int i = 0; i < 7; i++) {
+        f->v_m[i] = v[i]->m;
     }
+    f->v_max = cfg->v_max;
     tau_fblin_reset(f);
     return TAU_OK;
 }
@@ -91,9 +110,10 @@ void tau_fblin_reset(tau_fblin_t *f)
     f->status = 0;
 }
 
-/* The step path below is written for the Cortex-M4 instruction count (budget in docs/cortex-m4.md)
- *: 32-bit operations wherever the range allows, one 64-bit
- * multiply-accumulate per term, and a narrowing that needs only 32-bit shifts. */
+/* The step path below is written for the Cortex-M4 instruction count (budget in
+ * docs/cortex-m4.md): 32-bit operations wherever the range allows, one 64-bit
+ * multiply-accumulate per term, a narrowing that needs only 32-bit shifts, and every pair of
+ * adjacent state words read or written with one LDRD/STRD (the layout of tau_fblin_t). */
 
 /* a + b saturated to Q31; ORs TAU_STATUS_SAT_ACC | bit into *st when it clamps. The overflow
  * test is the V flag of the add (ADDS + BVS on the M4). */
@@ -107,70 +127,30 @@ static inline int32_t add_sat(int32_t a, int32_t b, uint32_t *st, uint32_t bit)
     return r;
 }
 
-/* 32 x 32 -> 64 signed multiply (-accumulate). Plain C everywhere; on Thumb-2 with GCC/Clang the
- * single instruction is spelled out, because GCC otherwise widens an operand it has seen in a
- * 64-bit expression and emits a 64 x 64 multiply (3 instructions plus the sign extensions).
- * Both forms compute the same exact product, so results are bit-identical. */
-#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_ARCH_7EM__)
-static inline int64_t mul64(int32_t a, int32_t b)
+/* Narrowing of the accumulator hi·2^32 + lo of a group (s in [1, 32]; mul = 2^(32-s), sh =
+ * s - 1): the accumulation started from the rounding term 2^(s-1), so the result is
+ * floor(acc / 2^s), whose low word is hi·2^(32-s) + floor(lo·2^(32-s) / 2^32) (UMULL + MLA, no
+ * 64-bit shift). It fits Q31 iff floor(acc / 2^(31+s)) = hi >> (s - 1) (arithmetic) equals the
+ * sign of that low word, i.e. is 0 or -1 with the right sign. |acc| <= 2^62 + 2^31. */
+static inline uint32_t narrow_lo(uint32_t lo, uint32_t hi, uint32_t mul)
 {
-    uint32_t lo;
-    int32_t hi;
-    __asm__("smull %0, %1, %2, %3" : "=&r"(lo), "=&r"(hi) : "r"(a), "r"(b));
-    return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
-}
-static inline int64_t mac64(int64_t acc, int32_t a, int32_t b)
-{
-    uint32_t lo = (uint32_t)acc;
-    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
-    __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
-    return (int64_t)(((uint64_t)hi << 32) | lo);
-}
-#else
-static inline int64_t mul64(int32_t a, int32_t b)
-{
-    return (int64_t)a * b;
-}
-static inline int64_t mac64(int64_t acc, int32_t a, int32_t b)
-{
-    return acc + (int64_t)a * b;
-}
-#endif
-
-
-/* Narrowing with the constants of a group (s in [1, 32]; mul = 2^(32-s)): acc already holds the
- * rounding term 2^(s-1) (the accumulations start from it), so the result is floor(acc / 2^s),
- * whose low word is hi·2^(32-s) + floor(lo·2^(32-s) / 2^32) (UMULL + MLA, no 64-bit shift).
- * It fits Q31 iff floor(acc / 2^(31+s)) = hi >> (s - 1) (arithmetic; s - 1 = clz(mul)) equals
- * the sign of that low word, i.e. is 0 or -1 with the right sign. |acc| <= 2^62 + 2^31. */
-static inline uint32_t narrow_lo(int64_t acc, uint32_t mul)
-{
-    uint32_t lo = (uint32_t)(uint64_t)acc;
-    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
     return hi * mul + (uint32_t)(((uint64_t)lo * mul) >> 32);
 }
 
 /* (Saturated: the sign of the true result is the sign of acc.) */
-static inline int32_t narrow(int64_t acc, uint32_t mul, uint32_t *st, uint32_t bit)
+static inline int32_t narrow(uint32_t lo, uint32_t hi, uint32_t mul, uint32_t sh, uint32_t *st,
+                             uint32_t bit)
 {
-    int32_t r = (int32_t)narrow_lo(acc, mul);
-    int32_t hi = (int32_t)(uint32_t)((uint64_t)acc >> 32);
-    if ((hi >> tau_ctl_clz(mul)) != (r >> 31)) {
+    int32_t r = (int32_t)narrow_lo(lo, hi, mul);
+    if (((int32_t)hi >> sh) != (r >> 31)) {
         *st |= TAU_STATUS_SAT_ACC | bit;
-        r = (hi < 0) ? INT32_MIN : INT32_MAX;
+        r = ((int32_t)hi < 0) ? INT32_MIN : INT32_MAX;
     }
     return r;
 }
 
-/* The rounding term of a group as the accumulator's start. */
-static inline int64_t acc_start(const tau_fblin_t *f, int g)
+void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4])
 {
-    return (int64_t)f->grp[g].rnd;
-}
-
-void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
-{
-    const tau_fblin_cfg_t *k = f->cfg;
     uint32_t st = 0;
     int32_t x1, x2, x3, x4;
     TAU_CTL_LDRD_IDX(x1, x2, x, 0);
@@ -178,17 +158,19 @@ void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
 
     tau_q31_t z1 = add_sat(x1, x3, &st, TAU_FBLIN_STATUS_Z1);
     tau_q31_t z2 = add_sat(x2, x4, &st, TAU_FBLIN_STATUS_Z2);
-    f->z[0] = z1;
-    f->z[1] = z2;
-    f->x2 = x2;
-    f->x3 = x3;
-    f->w2 = tau_mulhi_r(z2, z2); /* Q30 of W^2, in [0, 1] */
-    f->status = st; /* z3, z4 saturations are ORed in below */
+    TAU_CTL_STRD(z1, z2, f, z[0], z[1]);
+    TAU_CTL_STRD(x2, x3, f, x2, x3);
 
     /* angle of phi = x1 + x3 from the exact sum (a saturated z1 does not corrupt sin/cos):
      * round((x1 + x3) * ang) keeping only the low 32 bits, i.e. modulo one turn */
-    int64_t pa = mac64(mac64(acc_start(f, 0), x1, k->ang.m), x3, k->ang.m);
-    uint32_t ang = narrow_lo(pa, f->grp[0].mul);
+    uint32_t lo, hi, mul, sh;
+    int32_t m0, m1;
+    TAU_CTL_LD64W(lo, hi, f, ang_acc0);
+    TAU_CTL_LDRD(mul, m0, f, ang_mul, ang_m);
+    tau_ctl_smlal_w(&lo, &hi, x1, m0);
+    tau_ctl_smlal_w(&lo, &hi, x3, m0);
+    TAU_CTL_SCHED_BARRIER();
+    uint32_t ang = narrow_lo(lo, hi, mul);
     tau_q31_t s, c;
     tau_trig_sincos_inline((tau_q31_t)ang, &s, &c);
     /* The polynomial needs most registers: take the inputs again from memory rather than
@@ -198,54 +180,65 @@ void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z)
 #endif
     TAU_CTL_LDRD_IDX(x3, x4, x, 2);
     z2 = f->z[1];
+    const tau_q31_t w2 = tau_mulhi_r(z2, z2); /* Q30 of W^2, in [0, 1] */
 
     /* z3 = c x3 - k4 sin(phi)  [Z3] */
-    int64_t a3 = mac64(mac64(acc_start(f, 1), x3, k->z3_x3.m), s, k->z3_s.m);
-    tau_q31_t z3 = narrow(a3, f->grp[1].mul, &f->status, TAU_FBLIN_STATUS_Z3);
+    TAU_CTL_LD64W(lo, hi, f, z3_acc0);
+    TAU_CTL_LDRD(m0, m1, f, z3_m[0], z3_m[1]);
+    tau_ctl_smlal_w(&lo, &hi, x3, m0);
+    tau_ctl_smlal_w(&lo, &hi, s, m1);
+    TAU_CTL_LDRD(mul, sh, f, z3_mul, z3_sh);
+    tau_q31_t z3 = narrow(lo, hi, mul, sh, &st, TAU_FBLIN_STATUS_Z3);
     /* z4 = c x4 - k4 cos(phi) w  [Z4]; cos * w is taken in Q30 (of W), its gain is doubled */
-    int64_t a4 =
-        mac64(mac64(acc_start(f, 2), x4, k->z4_x4.m), tau_mulhi_r(c, z2), k->z4_cw.m);
-    tau_q31_t z4 = narrow(a4, f->grp[2].mul, &f->status, TAU_FBLIN_STATUS_Z4);
+    TAU_CTL_LD64W(lo, hi, f, z4_acc0);
+    TAU_CTL_LDRD(m0, m1, f, z4_m[0], z4_m[1]);
+    tau_ctl_smlal_w(&lo, &hi, x4, m0);
+    tau_ctl_smlal_w(&lo, &hi, tau_mulhi_r(c, z2), m1);
+    TAU_CTL_LDRD(mul, sh, f, z4_mul, z4_sh);
+    tau_q31_t z4 = narrow(lo, hi, mul, sh, &st, TAU_FBLIN_STATUS_Z4);
 
-    f->z[2] = z3;
-    f->z[3] = z4;
-    f->sin_phi = s;
-    f->cos_phi = c;
-    if (z != NULL) {
-        z[0] = f->z[0];
-        z[1] = z2;
-        z[2] = z3;
-        z[3] = z4;
-    }
+    TAU_CTL_STRD(z3, z4, f, z[2], z[3]);
+    TAU_CTL_STRD(s, c, f, sin_phi, cos_phi);
+    TAU_CTL_STRD(w2, st, f, w2, status);
 }
 
 tau_q31_t tau_fblin_output(tau_fblin_t *f, tau_q31_t u, tau_q31_t ff)
 {
-    const tau_fblin_cfg_t *k = f->cfg;
-    uint32_t st = f->status;
-    const int32_t s = f->sin_phi, c = f->cos_phi, x3 = f->x3;
+    int32_t s, c, x2, x3, w2;
+    uint32_t st;
+    TAU_CTL_LDRD(s, c, f, sin_phi, cos_phi);
+    TAU_CTL_LDRD(x2, x3, f, x2, x3);
+    TAU_CTL_LDRD(w2, st, f, w2, status);
 
     /* V = (u + ff - Lf4) / b with 1/b folded into every coefficient: 7 products of Q31 factors
      * (the three products taken as Q29/Q30, their gains scaled up by 4/2/2) with mantissas
      * sharing one shift (sum of |m| <= 2^31, so |acc| <= 2^62), summed exactly, rounded once. */
     int32_t uf = add_sat(u, ff, &st, 0);
-    int64_t acc = mac64(acc_start(f, 3), uf, k->v_u.m);
-    acc = mac64(acc, f->x2, k->v_x2.m);
-    acc = mac64(acc, x3, k->v_x3.m);
-    acc = mac64(acc, tau_mulhi_r(s, f->w2), k->v_sw2.m); /* Q29 of W^2 */
-    acc = mac64(acc, s, k->v_s.m);
-    acc = mac64(acc, tau_mulhi_r(s, c), k->v_sc.m);      /* Q30 */
-    acc = mac64(acc, tau_mulhi_r(x3, c), k->v_x3c.m);    /* Q30 of P */
+    uint32_t lo, hi, mul, sh;
+    int32_t m0, m1, vmax;
+    TAU_CTL_LD64W(lo, hi, f, v_acc0);
+    TAU_CTL_LDRD(m0, m1, f, v_m[0], v_m[1]);
+    tau_ctl_smlal_w(&lo, &hi, uf, m0);
+    tau_ctl_smlal_w(&lo, &hi, x2, m1);
+    TAU_CTL_LDRD(m0, m1, f, v_m[2], v_m[3]);
+    tau_ctl_smlal_w(&lo, &hi, x3, m0);
+    tau_ctl_smlal_w(&lo, &hi, tau_mulhi_r(s, w2), m1); /* Q29 of W^2 */
+    TAU_CTL_LDRD(m0, m1, f, v_m[4], v_m[5]);
+    tau_ctl_smlal_w(&lo, &hi, s, m0);
+    tau_ctl_smlal_w(&lo, &hi, tau_mulhi_r(s, c), m1);   /* Q30 */
+    TAU_CTL_LDRD(m0, vmax, f, v_m[6], v_max);
+    tau_ctl_smlal_w(&lo, &hi, tau_mulhi_r(x3, c), m0);  /* Q30 of P */
+    TAU_CTL_SCHED_BARRIER();
+    TAU_CTL_LDRD(mul, sh, f, v_mul, v_sh);
     uint32_t sst = 0;
-    int32_t v = narrow(acc, f->grp[3].mul, &sst, 0);
-    f->v_raw = v;
-    const int32_t vmax = k->v_max;
+    int32_t v = narrow(lo, hi, mul, sh, &sst, 0);
+    const int32_t vraw = v;
     /* |v| > vmax (vmax > 0): one unsigned compare of v + vmax against 2·vmax */
     if (sst != 0 || (uint32_t)v + (uint32_t)vmax > 2u * (uint32_t)vmax) {
         st |= TAU_STATUS_SAT_OUT;
         v = (v < 0) ? -vmax : vmax;
     }
-    f->status = st;
+    TAU_CTL_STRD(st, vraw, f, status, v_raw);
     return v;
 }
 
@@ -259,14 +252,17 @@ tau_err_t tau_fblin_fs_check(const tau_fblin_fs_cfg_t *cfg)
 
 tau_q31_t tau_fblin_fs_law(const tau_fblin_fs_cfg_t *cfg, const tau_q31_t e[4], uint32_t *status)
 {
-    int64_t acc = mul64(e[0], cfg->beta[0].m);
-    acc = mac64(acc, e[1], cfg->beta[1].m);
-    acc = mac64(acc, e[2], cfg->beta[2].m);
-    acc = mac64(acc, e[3], cfg->beta[3].m);
-    /* u = -acc, rounded half up once (negating first keeps the tie rule of the whole law) */
-    unsigned sb = (unsigned)(uint8_t)cfg->beta[0].s; /* [1, 32], checked */
-    return narrow(-acc + (int64_t)((uint64_t)1 << (sb - 1u)),
-                  (uint32_t)(((uint64_t)1 << 32) >> sb), status, 0);
+    int64_t acc = tau_ctl_smlal(0, e[0], cfg->beta[0].m);
+    acc = tau_ctl_smlal(acc, e[1], cfg->beta[1].m);
+    acc = tau_ctl_smlal(acc, e[2], cfg->beta[2].m);
+    acc = tau_ctl_smlal(acc, e[3], cfg->beta[3].m);
+    TAU_CTL_SCHED_BARRIER();
+    /* u = -acc, rounded half up once (negating first keeps the tie rule of the whole law);
+     * |acc| <= 2^62 by the group rule */
+    const uint32_t sb = (uint32_t)(uint8_t)cfg->beta[0].s; /* [1, 32], checked */
+    const uint64_t r = (uint64_t)((int64_t)((uint32_t)1 << (sb - 1u)) - acc);
+    return narrow((uint32_t)r, (uint32_t)(r >> 32), (uint32_t)1 << (32u - sb) /* 1 << 0 at 32 */,
+                  sb - 1u, status, 0);
 }
 
 /* ------------------------------------------------------------------ host/test design (double) */

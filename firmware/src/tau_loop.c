@@ -567,11 +567,17 @@ static TAU_ALWAYS_INLINE tau_q31_t run_ctrl(tau_loop_t *L, const tau_loop_cfg_t 
     case TAU_LOOP_CTRL_FBLIN_FS: {
         const tau_q31_t xs[4] = {t->pos[0], t->vel[0], t->pos[1], t->vel[1]};
         tau_fblin_t *fb = &L->ctrl.fblin;
-        tau_fblin_coords(fb, xs, t->z);
+        tau_fblin_coords(fb, xs);
         uint32_t est = 0;
-        for (unsigned i = 0; i < 4; i++) {
-            x[i] = sub_flag(t->z[i], r[i], &est);
-        }
+        tau_q31_t za, zb; /* z into the snapshot and e = z - z*, in pairs */
+        TAU_CTL_LDRD_IDX(za, zb, fb->z, 0);
+        TAU_CTL_STRD(za, zb, t, z[0], z[1]);
+        x[0] = sub_flag(za, r[0], &est);
+        x[1] = sub_flag(zb, r[1], &est);
+        TAU_CTL_LDRD_IDX(za, zb, fb->z, 2);
+        TAU_CTL_STRD(za, zb, t, z[2], z[3]);
+        x[2] = sub_flag(za, r[2], &est);
+        x[3] = sub_flag(zb, r[3], &est);
         tau_q31_t v;
         if (cfg->kind == TAU_LOOP_CTRL_FBLIN_PR) {
             v = tau_pr_step(&L->ctrl.pr, x);

@@ -14,6 +14,15 @@
 #include "tau/tau_fblin.h"
 #include "tau/tau_trig.h"
 
+/* tau_fblin_coords, then the coordinates it left in f->z copied into z. */
+static void coords_z(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t z[4])
+{
+    tau_fblin_coords(f, x);
+    for (int i = 0; i < 4; i++) {
+        z[i] = f->z[i];
+    }
+}
+
 static const double M_PI_ = 3.14159265358979323846;
 
 static const double TWO31 = 2147483648.0;
@@ -175,7 +184,7 @@ static void test_fblin_coords_and_output_match_float64_eqs_35_40(void **state)
         ref_t r;
         ref_eval(&fx->plant, xd, &r);
         tau_q31_t z[4];
-        tau_fblin_coords(&fx->f, xq, z);
+        coords_z(&fx->f, xq, z);
         if ((fx->f.status & TAU_STATUS_SAT_ACC) != 0) {
             /* a saturated coordinate (|x2 + x4| > W in the wide cases): its flag names it */
             assert_true((fx->f.status & (TAU_FBLIN_STATUS_Z1 | TAU_FBLIN_STATUS_Z2 |
@@ -262,7 +271,7 @@ static void test_fblin_coordinate_overflow_saturates_with_status_bits(void **sta
     /* x1 + x3 beyond P: z1 saturates, but the angle (from the exact sum) stays right */
     tau_q31_t x[4] = {q31_of(7.0, 8.0), 0, q31_of(1.5, 8.0), 0};
     tau_q31_t z[4];
-    tau_fblin_coords(&fx->f, x, z);
+    coords_z(&fx->f, x, z);
     assert_int_equal(z[0], INT32_MAX);
     assert_true(fx->f.status & TAU_FBLIN_STATUS_Z1);
     assert_true(fx->f.status & TAU_STATUS_SAT_ACC);
@@ -277,7 +286,7 @@ static void test_fblin_coordinate_overflow_saturates_with_status_bits(void **sta
     tau_fblin_t f;
     assert_int_equal(tau_fblin_init(&f, &cfg), TAU_OK);
     tau_q31_t x2[4] = {0, 0, q31_of(-1.0, 8.0), q31_of(-10.0, 64.0)};
-    tau_fblin_coords(&f, x2, z);
+    coords_z(&f, x2, z);
     assert_int_equal(z[2], INT32_MAX); /* c * (-1) = +1663 > 1024 */
     assert_int_equal(z[3], INT32_MAX); /* c * (-10) = +16632 > 4096 */
     assert_true(f.status & TAU_FBLIN_STATUS_Z3);
@@ -291,7 +300,7 @@ static void test_fblin_coordinate_overflow_saturates_with_status_bits(void **sta
     assert_int_equal(v, -cfg.v_max);
     /* the next coords() starts a fresh status word */
     tau_q31_t x0[4] = {0, 0, 0, 0};
-    tau_fblin_coords(&f, x0, z);
+    coords_z(&f, x0, z);
     assert_int_equal(f.status, 0);
     assert_int_equal(z[0] | z[1] | z[2] | z[3], 0);
 }
@@ -406,7 +415,7 @@ static void test_fblin_fs_closed_loop_follows_linear_error_dynamics(void **state
         tau_q31_t xq[4] = {q31_of(x[0], sc->pos), q31_of(x[1], sc->vel), q31_of(x[2], sc->pos),
                            q31_of(x[3], sc->vel)};
         tau_q31_t z[4];
-        tau_fblin_coords(&f, xq, z);
+        coords_z(&f, xq, z);
         uint32_t st = 0;
         tau_q31_t u = tau_fblin_fs_law(&fs, z, &st); /* h* = 0: e_z = z */
         tau_q31_t v = tau_fblin_output(&f, u, 0);

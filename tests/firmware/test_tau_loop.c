@@ -15,6 +15,15 @@
 #include "tau/tau_loop.h"
 #include "tau_hal_fake.h"
 
+/* tau_fblin_coords, then the coordinates it left in f->z copied into z. */
+static void coords_z(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t z[4])
+{
+    tau_fblin_coords(f, x);
+    for (int i = 0; i < 4; i++) {
+        z[i] = f->z[i];
+    }
+}
+
 static const double PI = 3.14159265358979323846;
 
 /* ------------------------------------------------------------------ fixture */
@@ -607,7 +616,7 @@ static void test_loop_fblin_fs_dispatch_matches_module_bit_exactly(void **state)
         tau_loop_telemetry_t t = telem();
         const tau_q31_t x[4] = {t.pos[0], t.vel[0], t.pos[1], t.vel[1]};
         tau_q31_t z[4], e[4];
-        tau_fblin_coords(&ref, x, z);
+        coords_z(&ref, x, z);
         uint32_t st = 0;
         for (int i = 0; i < 4; i++) {
             assert_int_equal(t.z[i], z[i]);
@@ -828,7 +837,7 @@ static void test_loop_fblin_pr_dispatch_matches_modules(void **state)
         tau_loop_telemetry_t t = telem();
         const tau_q31_t x[4] = {t.pos[0], t.vel[0], t.pos[1], t.vel[1]};
         tau_q31_t z[4], e[4];
-        tau_fblin_coords(&fb, x, z);
+        coords_z(&fb, x, z);
         for (int i = 0; i < 4; i++) {
             assert_int_equal(t.z[i], z[i]);
             e[i] = tau_sat_q31((int64_t)z[i] - sp.r[i]);

@@ -60,13 +60,13 @@ static tau_err_t fblin_init(void *state, const int32_t *p, uint32_t *state_bytes
 static void fblin_step(void *state, const int32_t *in, int32_t *out)
 {
     fblin_case_t *s = state;
-    tau_q31_t z[4], e[4];
-    tau_fblin_coords(&s->f, &in[0], z);
+    tau_q31_t e[4];
+    tau_fblin_coords(&s->f, &in[0]);
     out[4] = tau_fblin_output(&s->f, in[4], in[5]);
     out[5] = (int32_t)s->f.status;
     for (uint32_t i = 0; i < 4; i++) {
-        out[i] = z[i];
-        e[i] = tau_q31_sub(z[i], in[6 + i]);
+        out[i] = s->f.z[i];
+        e[i] = tau_q31_sub(s->f.z[i], in[6 + i]);
     }
     uint32_t st = 0;
     out[6] = tau_fblin_fs_law(&s->fs, e, &st);
@@ -92,6 +92,21 @@ static inline tau_q31_t glue_sub(tau_q31_t a, tau_q31_t b)
     return tau_q31_sub(a, b);
 #endif
 }
+
+/* a = arr[i], b = arr[i + 1] (a constant i): one LDRD addressed from arr on Thumb-2 (GCC
+ * seldom pairs the two loads itself), two plain loads elsewhere; the same values. */
+#if defined(__GNUC__) && defined(__thumb2__)
+#define PAIR_LOAD(a, b, arr, i)                                                                 \
+    __asm__("ldrd %0, %1, [%2, %3]"                                                            \
+            : "=r"(a), "=r"(b)                                                                 \
+            : "r"(arr), "i"((i) * 4), "m"(*(const int32_t(*)[(i) + 2])(const void *)(arr)))
+#else
+#define PAIR_LOAD(a, b, arr, i)                                                                 \
+    do {                                                                                       \
+        (a) = (arr)[i];                                                                        \
+        (b) = (arr)[(i) + 1];                                                                  \
+    } while (0)
+#endif
 
 typedef struct {
     tau_fblin_t f;
@@ -128,13 +143,18 @@ BX_COUNTED("fblin_pr")
 static tau_q31_t fblin_pr_chain(fblin_pr_case_t *s, const tau_q31_t *x, const tau_q31_t *zref,
                                 tau_q31_t ff)
 {
-    tau_q31_t z[4];
-    tau_fblin_coords(&s->f, x, z);
-    z[0] = glue_sub(z[0], zref[0]); /* e = z - z*, in place */
-    z[1] = glue_sub(z[1], zref[1]);
-    z[2] = glue_sub(z[2], zref[2]);
-    z[3] = glue_sub(z[3], zref[3]);
-    s->u = tau_pr_step(&s->pr, z);
+    tau_q31_t e[4], za, zb, ra, rb;
+    tau_fblin_coords(&s->f, x);
+    /* e = z - z*, z read from the state in pairs (LDRD), as tau_loop reads it */
+    PAIR_LOAD(za, zb, s->f.z, 0);
+    PAIR_LOAD(ra, rb, zref, 0);
+    e[0] = glue_sub(za, ra);
+    e[1] = glue_sub(zb, rb);
+    PAIR_LOAD(za, zb, s->f.z, 2);
+    PAIR_LOAD(ra, rb, zref, 2);
+    e[2] = glue_sub(za, ra);
+    e[3] = glue_sub(zb, rb);
+    s->u = tau_pr_step(&s->pr, e);
     return tau_fblin_output(&s->f, s->u, ff);
 }
 

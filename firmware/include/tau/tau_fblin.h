@@ -40,8 +40,8 @@
  * analytic bound for that domain 54 LSB (the test computes it from the quantised coefficients:
  * block-scaled coefficients are exact to 2^-26 absolute, times full-scale velocities); one LSB
  * of V is 24 V / 2^31 = 1.1e-8 V, so the whole error is below 1 uV.
- * Cost (Cortex-M4, -O2, counted under qemu by `make bench-fw`): tau_fblin_coords 109 (sin/cos
- * inlined) + tau_fblin_output 43 = 152 instructions per step.
+ * Cost (Cortex-M4, -O2, counted under qemu by `make bench-fw`): tau_fblin_coords 95 (sin/cos
+ * inlined) + tau_fblin_output 35 = 130 instructions per step.
  * Overflow: z1 and z2 saturate to Q31 (the angle uses the exact sum, so sin/cos stay right)
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z1/Z2; z3, z4 saturate to Q31
  * with TAU_STATUS_SAT_ACC and TAU_FBLIN_STATUS_Z3/Z4; V is clamped to +-v_max with
@@ -92,13 +92,25 @@ typedef struct {
     tau_q31_t sin_phi, cos_phi; /* Q31 */
     tau_q31_t x2, x3; /* inputs kept for tau_fblin_output */
     tau_q31_t w2;     /* w^2, Q30 of W^2 */
-    tau_q31_t v_raw;  /* V before the clamp (saturated to Q31) */
     uint32_t status;  /* TAU_STATUS_* | TAU_FBLIN_STATUS_* since the last tau_fblin_coords() */
-    /* Narrowing constants of the gain groups (ang, z3, z4, v), derived from cfg at init (the
-     * step reads them instead of the shifts): rnd = 2^(s-1), mul = 2^(32-s). Private. */
-    struct {
-        uint32_t rnd, mul;
-    } grp[4];
+    tau_q31_t v_raw;  /* V before the clamp (saturated to Q31) */
+    /* Private, derived from cfg at init (the step reads these, never cfg): per gain group its
+     * accumulator start acc0 = 2^(s-1) (64-bit, so that one LDRD gives both words of the
+     * accumulator), the group's mantissas in the order they are used (so that the step reads
+     * them in pairs), and the narrowing constants mul = 2^(32-s), sh = s - 1. */
+    int64_t ang_acc0;
+    uint32_t ang_mul;
+    int32_t ang_m;
+    int64_t z3_acc0;
+    int32_t z3_m[2]; /* z3_x3, z3_s */
+    uint32_t z3_mul, z3_sh;
+    int64_t z4_acc0;
+    int32_t z4_m[2]; /* z4_x4, z4_cw */
+    uint32_t z4_mul, z4_sh;
+    int64_t v_acc0;
+    int32_t v_m[7];  /* v_u, v_x2, v_x3, v_sw2, v_s, v_sc, v_x3c */
+    tau_q31_t v_max;
+    uint32_t v_mul, v_sh;
 } tau_fblin_t;
 
 /* Full-state law on the linearised coordinates (Eq. 65): u = -sum_i beta_i e_zi, in Z5. */
@@ -120,9 +132,10 @@ tau_err_t tau_fblin_init(tau_fblin_t *f, const tau_fblin_cfg_t *cfg);
 /* Clear the cached coordinates and status. */
 void tau_fblin_reset(tau_fblin_t *f);
 
-/* z = (h, h', h'', h''') from x (Q31 in P, W, P, W); z in (P, W, Z3, Z4). Clears f->status
- * first. z may be NULL (read f->z). */
-void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4], tau_q31_t *z);
+/* f->z = (h, h', h'', h''') from x (Q31 in P, W, P, W); z in (P, W, Z3, Z4). Clears f->status
+ * first. The coordinates are left in the state only (no out-parameter: a pointer kept live
+ * across the sin/cos evaluation costs a spill); callers read f->z, in pairs where they can. */
+void tau_fblin_coords(tau_fblin_t *f, const tau_q31_t x[4]);
 
 /* Linearising output V = (u + ff - Lf4(x)) / b for the x of the last tau_fblin_coords(); u and
  * ff in Q31 of Z5; returns Q31 of U clamped to +-v_max (TAU_STATUS_SAT_OUT). */

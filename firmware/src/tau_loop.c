@@ -6,6 +6,7 @@
 
 #include "tau/tau_hal.h"
 #include "tau_ctl.h"
+#include "tau_pd_fast.h"
 #include "tau_vel_fast.h"
 
 /* Compiler barrier: the ISR/thread hand-over relies on volatile flags being written after (and
@@ -1067,7 +1068,8 @@ void tau_loop_tick(tau_loop_t *L)
         tick_full(L, seq);
         return;
     }
-    tau_loop_telemetry_t *t = &L->telem[L->telem_latest ^ 1u];
+    const unsigned slot = L->telem_latest ^ 1u;
+    tau_loop_telemetry_t *t = &L->telem[slot];
     t->t_us = tau_hal_time_us();
     tau_err_t e0 = tau_hal_encoder_read(0, &t->count[0]);
     tau_err_t e1 = tau_hal_encoder_read(1, &t->count[1]);
@@ -1106,15 +1108,20 @@ void tau_loop_tick(tau_loop_t *L)
     unsigned kind = L->kind;
     if (kind == TAU_LOOP_CTRL_PD || kind == TAU_LOOP_CTRL_PID_TDF) {
         /* the single-axis laws: (pos, vel) of encoder `channel` */
-        bool ch1 = L->channel != 0u;
-        tau_q31_t xp = ch1 ? p1 : p0, xv = ch1 ? v1 : v0;
+        /* read back from the snapshot just written (two loads, rather than keeping all four
+         * measurements live in registers across the watchdog test) */
+        const unsigned ch = L->channel;
+        tau_q31_t xp = t->pos[ch], xv = t->vel[ch];
         int32_t r0, r1;
         TAU_CTL_LDRD(r0, r1, sp, r[0], r[1]);
         tau_q31_t z0 = sub_flag(xp, r0, &cst);
         tau_q31_t z1 = sub_flag(xv, r1, &cst);
         if (kind == TAU_LOOP_CTRL_PD) {
-            uc = tau_pd_step(&L->ctrl.pd, z0, z1);
-            cst |= L->ctrl.pd.status;
+            /* the PD kernel inline (its gate keeps the status at 0), else the whole step */
+            if (TAU_UNLIKELY(!tau_pd_fast(&L->ctrl.pd, z0, z1, &uc))) {
+                uc = tau_pd_step(&L->ctrl.pd, z0, z1);
+                cst |= L->ctrl.pd.status;
+            }
             t->delayed[0] = uc; /* tau_pd_step returns the delayed force */
         } else {
             uc = tau_pid_tdf_step(&L->ctrl.pid, r0, xp);
@@ -1145,9 +1152,9 @@ void tau_loop_tick(tau_loop_t *L)
     TAU_CTL_STRD(u_raw, u, t, u_raw, u);
     t->status = (cst & CTRL_STATUS_MASK) | bits | L->st_fast;
     BARRIER();
-    t->seq = L->seq;
+    t->seq = seq;
     BARRIER();
-    L->telem_latest = (uint8_t)(t - L->telem);
+    L->telem_latest = (uint8_t)slot;
 }
 
 /* ------------------------------------------------------------------ thread side */

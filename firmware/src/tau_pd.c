@@ -4,6 +4,7 @@
 #include <stddef.h>
 
 #include "tau_ctl.h"
+#include "tau_pd_fast.h"
 
 /* tanh(k/32) in Q31, k = 0..385, round to nearest, capped at INT32_MAX. Generated with
  *   python3 -c "import math; print([min(2**31-1, math.floor(math.tanh(k/32)*2**31+0.5))
@@ -300,13 +301,8 @@ static __attribute__((noinline)) int32_t slow_step(tau_pd_t *c, int64_t acc)
 tau_q31_t tau_pd_step(tau_pd_t *c, tau_q31_t x, tau_q31_t v)
 {
     /* Exact: |acc| < 1.875·2^62 by the mantissa-sum rule (firmware/src/tau_ctl.h). */
-    int32_t m0, m1;
-    int64_t acc;
+    int64_t acc = tau_pd_acc(c, x, v);
     uint64_t span;
-    TAU_CTL_LD64(acc, c, acc0);
-    TAU_CTL_LDRD(m0, m1, c, m[0], m[1]);
-    acc += (int64_t)x * m0;
-    acc += (int64_t)v * m1;
     TAU_CTL_LD64(span, c, span);
     if (!tau_ctl_in_range(acc, span)) {
         return slow_step(c, acc);

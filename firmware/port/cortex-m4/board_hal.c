@@ -33,8 +33,8 @@ typedef char board_can_timing_ok[(BOARD_SYSCLK_HZ / 10u / 17u == BOARD_CAN_BITRA
 
 /* ------------------------------------------------------------------ state */
 static struct {
-    uint16_t enc1_last;  /* TIM4 raw count at the last read */
-    uint32_t enc1_ext;   /* TIM4 extended to 32 bits */
+    uint32_t enc1_ext;   /* TIM4 extended to 32 bits; its low 16 bits are the raw count at the
+                            last read */
     bool enabled;        /* power stage gate */
 } hal;
 
@@ -78,7 +78,6 @@ static void encoders_init(void)
         TIM_SR(t) = 0;
         TIM_CR1(t) = TIM_CR1_CEN;
     }
-    hal.enc1_last = 0;
     hal.enc1_ext = 0;
 }
 
@@ -265,11 +264,12 @@ tau_err_t tau_hal_encoder_read(uint8_t ch, int32_t *count)
     if (ch == 0u) {
         *count = (int32_t)TIM_CNT(t);
     } else {
-        /* Extend the 16-bit counter: read every period, so |change| < 2^15 counts per read. */
-        uint16_t raw = (uint16_t)TIM_CNT(t);
-        hal.enc1_ext += (uint32_t)(int32_t)(int16_t)(uint16_t)(raw - hal.enc1_last);
-        hal.enc1_last = raw;
-        *count = (int32_t)hal.enc1_ext;
+        /* Extend the 16-bit counter: read every period, so |change| < 2^15 counts per read; the
+         * change is the raw count minus the low half of the extended one (SUB + SXTAH). */
+        uint32_t ext = hal.enc1_ext;
+        ext += (uint32_t)(int32_t)(int16_t)(uint16_t)(TIM_CNT(t) - ext);
+        hal.enc1_ext = ext;
+        *count = (int32_t)ext;
     }
     return TAU_OK;
 }

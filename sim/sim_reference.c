@@ -68,7 +68,14 @@ void sim_reference_eval(const sim_ref_t *ref, double t, double r[5])
             r[1] = ref->velocity;
         }
         if (ref->hold > 0.0 && tt >= ref->hold) {
-            r[0] += A; /* a position step on top of steady sliding: a linear experiment */
+            /* an offset on top of steady sliding: a linear experiment */
+            const double u = tt - ref->hold;
+            if (ref->rise > 0.0 && u < ref->rise) {
+                r[0] += A * (u / ref->rise); /* the slide speeds up by A / rise */
+                r[1] += A / ref->rise;
+            } else {
+                r[0] += A;
+            }
         }
         break;
     default:

@@ -10,8 +10,10 @@
  *                 of Ochoa-Ortega et al. 2019 needs h*, h*', ..., h*''''); if hold > 0 it returns
  *                 to 0 the same way starting at t0 + T + hold (Sec. 6.3: T = 0.6 s, hold = 8 s)
  *   ramp          r = v (t - t0) for t >= t0 (constant reference velocity, Gupta et al. 2020);
- *                 if hold > 0, plus a step of A at t0 + hold (a small perturbation of the
- *                 steady slide, the linear experiment `tauctl verify` runs on a friction stage)
+ *                 if hold > 0, plus an offset of A from t0 + hold: a step, or with rise > 0 a
+ *                 linear rise over `rise` seconds (the slide speeds up by A / rise for that
+ *                 long). Small perturbations of the steady slide: the linear experiments
+ *                 `tauctl verify` runs on a friction stage
  */
 #ifndef SIM_REFERENCE_H
 #define SIM_REFERENCE_H
@@ -32,6 +34,7 @@ typedef struct {
     double duration;  /* rest-to-rest transfer time T [s] */
     double hold;      /* rest-to-rest dwell before the return; ramp: time of the step A [s] */
     double velocity;  /* ramp rate v [rad/s or m/s] */
+    double rise;      /* ramp: the offset A rises linearly over this long [s]; 0 = a step */
 } sim_ref_t;
 
 /* r[0..4] = r, r', r'', r''', r'''' at time t [s]. */

@@ -241,7 +241,7 @@ class PlantParams(C.Structure):
 
 class Ref(C.Structure):
     _fields_ = [("kind", C.c_int)] + [
-        (n, _D) for n in ("amplitude", "t0", "period", "duration", "hold", "velocity")
+        (n, _D) for n in ("amplitude", "t0", "period", "duration", "hold", "velocity", "rise")
     ]
 
 

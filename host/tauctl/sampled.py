@@ -996,7 +996,13 @@ def reference(sc: Scenario, t: float) -> np.ndarray:
             r[0] = ref.velocity * tt
             r[1] = ref.velocity
         if ref.hold > 0.0 and tt >= ref.hold:
-            r[0] += a  # position step on top of the slide
+            # an offset on top of the slide: a step, or a linear rise over ref.rise
+            u = tt - ref.hold
+            if ref.rise > 0.0 and u < ref.rise:
+                r[0] += a * (u / ref.rise)
+                r[1] += a / ref.rise
+            else:
+                r[0] += a
     return np.array(r)
 
 

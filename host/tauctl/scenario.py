@@ -236,6 +236,7 @@ class Reference:
     duration: float = 1.0
     hold: float = 0.0
     velocity: float = 0.0
+    rise: float = 0.0  # ramp: the offset added at t0 + hold rises over this long (0 = a step)
 
 
 @dataclass(frozen=True)
@@ -866,7 +867,7 @@ def _loop(doc: Mapping) -> Loop:
 
 def _reference(doc: Mapping) -> Reference:
     tab = _table(doc, "reference")
-    keys = {"kind", "amplitude", "t0", "period", "duration", "hold", "velocity"}
+    keys = {"kind", "amplitude", "t0", "period", "duration", "hold", "velocity", "rise"}
     _no_extra(tab, "reference", keys, "reference")
     return Reference(
         kind=_string(tab, "kind", "reference", "step", choices=_REFERENCE_KINDS),
@@ -876,6 +877,7 @@ def _reference(doc: Mapping) -> Reference:
         duration=_number(tab, "duration", "reference", 1.0, lo=0.0, lo_open=True),
         hold=_number(tab, "hold", "reference", 0.0, lo=0.0),
         velocity=_number(tab, "velocity", "reference", 0.0),
+        rise=_number(tab, "rise", "reference", 0.0, lo=0.0),
     )
 
 

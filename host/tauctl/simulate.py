@@ -298,7 +298,7 @@ def _run_cfg(scn: Scenario, job: Job, rate: float, duration: float, substeps: in
     r.timing.seed = tm.seed
     ref = scn.reference
     r.ref.kind = REF_KIND[ref.kind]
-    for k in ("amplitude", "t0", "period", "duration", "hold", "velocity"):
+    for k in ("amplitude", "t0", "period", "duration", "hold", "velocity", "rise"):
         setattr(r.ref, k, getattr(ref, k))
     q = scn.initial.q
     qd = scn.initial.qd

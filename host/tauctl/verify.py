@@ -35,7 +35,7 @@ import numpy as np
 
 from . import identify, models, sampled, simulate, spectrum, timing
 from .errors import TauctlError
-from .quantize import FirmwareConfig, quantize
+from .quantize import RANGE_HEADROOM, FirmwareConfig, Ranges, quantize
 from .scenario import Scenario, with_controller_params
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "ROOT_RTOL",
     "SETTLING_RTOL",
     "LINEAR_SCALE",
+    "slide_experiment",
 ]
 
 ROOT_RTOL = 0.01  # identified vs sampled roots, real and imaginary part (docs/verification.md)
@@ -59,6 +60,18 @@ LINEAR_SCALE = 0.01  # amplitude factor of the linear-regime run
 # The sampled loop differs from the continuous one by the sampling-equivalent delay to first
 # order; 25 % on top covers the second-order difference between a ZOH and a pure delay.
 BOUND_FACTOR = 1.25
+# The identification experiment on a friction stage's ramp (docs/verification.md): the run slides
+# SLIDE_SETTLE / |Re s1| first (the start-up, stick-to-slide included, has died out), then the
+# slide speeds up by SLIDE_SPEEDUP of its speed for 1 / |Re s1|; the roots are identified from the
+# return to steady sliding. Roots down to SLIDE_BAND |Re s1| are fitted (not judged beyond the
+# usual 3 |Re s1|), so that the window opens right after the pulse, while the integrator's mode is
+# still large.
+SLIDE_SETTLE = 20.0
+# The start-up window is used unless the stage velocity in it drops below this fraction of the
+# sliding speed (it then nearly sticks: gupta2020-pid-tdf-stable 0.88, the Ms-minimal design 0.14).
+SLIDE_MIN_SPEED = 0.5
+SLIDE_SPEEDUP = 0.05
+SLIDE_BAND = 10.0
 HOPF_SWEEP = (1.02, 1.05, 1.1, 1.2)  # Kp / Kp_cr of the gap-vs-kp statement
 N_ROOTS = 8  # rightmost roots reported
 
@@ -268,6 +281,91 @@ def _output(sc: Scenario, col, ref: np.ndarray) -> np.ndarray:
     return y
 
 
+def _on_slide(sc: Scenario) -> bool:
+    """A friction stage tracking a ramp: its linear regime is steady sliding (Gupta Eqs. 5-9)."""
+    return sc.plant.model == "motion_stage" and sc.reference.kind == "ramp"
+
+
+def slide_experiment(sc: Scenario, samp: list[complex]) -> tuple[Scenario, Ranges]:
+    """The identification experiment of a friction stage on a ramp, and its firmware ranges.
+
+    The stage starts as the scenario states it (relaxed bristles, empty integrator: it nearly
+    sticks before it slides), slides for SLIDE_SETTLE / |Re s1| (the slowest root tells how
+    long the start-up takes to die out), then the ramp speeds up by SLIDE_SPEEDUP of its speed
+    for 1 / |Re s1| and returns to it. That pulse loads the integrator (the slide at the higher
+    speed needs more force), so it excites the integrator's real mode, which a position step
+    barely does (a closed-loop root next to the PID's zero has a small residue in the response to
+    the reference); the velocity excursion stays a few % of the sliding speed, where the LuGre
+    bristle term v z is linear to that order. The run ends when the dominant roots have decayed
+    by e^-8 after the pulse.
+
+    Ranges: the experiment's excursions are known (the slide and an offset of SLIDE_SPEEDUP of
+    its speed), so the firmware full scales are the linear regime's without the RANGE_HEADROOM
+    the default keeps for divergence: at the default the fixed-point floor (the position's LSB
+    over the whole slide) is a few % of the pulse's response.
+    """
+    lin = linear_regime(sc)
+    dom = abs(samp[0].real)
+    v = sc.reference.velocity
+    rise = 1.0 / dom
+    hold = SLIDE_SETTLE / dom
+    ref = dataclasses.replace(
+        lin.reference, velocity=v, hold=hold, rise=rise, amplitude=SLIDE_SPEEDUP * v * rise
+    )
+    start, end, _stride, _inc, _order = _slide_window(dataclasses.replace(lin, reference=ref), samp)
+    ex = dataclasses.replace(
+        lin, reference=ref, sim=dataclasses.replace(lin.sim, duration=end + 10 * sc.loop.period)
+    )
+    dflt = quantize(ex).scales
+    ranges = Ranges(
+        pos=[x / RANGE_HEADROOM for x in dflt.pos], vel=[x / RANGE_HEADROOM for x in dflt.vel]
+    )
+    return ex, ranges
+
+
+def _startup_sticks(lin: Scenario, lrun: simulate.SimResult, v: ScenarioVerdict) -> bool:
+    """Whether the start-up window of the linear-regime run reaches into the stick-to-slide
+    transition: the stage velocity there drops below SLIDE_MIN_SPEED of the sliding speed (the
+    linearisation about steady sliding no longer describes it)."""
+    if lrun.diverged:
+        return True
+    start, end, _stride, _inc = _identify_window(lin, v.sampled)
+    sel = (lrun.t >= start) & (lrun.t <= end)
+    if not np.any(sel):
+        return True
+    vmin = float(np.min(lrun.col("X_dot")[sel]))
+    if vmin >= SLIDE_MIN_SPEED * lin.reference.velocity:
+        return False
+    v.notes.append(
+        f"start-up window {start:.4g} … {end:.4g} s: stage velocity down to {vmin:.3g} m/s "
+        f"(< {SLIDE_MIN_SPEED:.0%} of the sliding speed {lin.reference.velocity:.3g} m/s), "
+        "in the stick-to-slide transition: the roots are identified from the slide experiment"
+    )
+    return True
+
+
+def _slide_window(
+    sc: Scenario, samp: list[complex]
+) -> tuple[float, float, int, list[complex], int]:
+    """The window of :func:`slide_experiment`: from the pulse's end, once roots left of
+    SLIDE_BAND |Re s1| have decayed by e^-8, until the dominant ones have; the roots judged (the
+    usual 3 |Re s1| band) and the pencil order (every root of the SLIDE_BAND band, plus the
+    drift)."""
+    ts = sc.loop.period
+    ref = sc.reference
+    dom = samp[0].real
+    included = [z for z in samp if z.real >= dom - 3.0 * abs(dom)]
+    fitted = [z for z in samp if z.real >= dom - SLIDE_BAND * abs(dom)]
+    fast = [z for z in samp if z.real < dom - SLIDE_BAND * abs(dom)]
+    wait = 8.0 / abs(fast[0].real) if fast else 0.0
+    start = ref.t0 + ref.hold + ref.rise + wait + 10 * ts
+    end = start + 8.0 / abs(dom)
+    wmax = max(abs(z.imag) for z in included) + abs(dom)
+    stride = max(1, int((2 * math.pi / max(wmax, 1e-9)) / (24 * ts)))
+    stride = min(stride, max(1, int((end - start) / ts / 400)))
+    return start, end, stride, included, len(fitted) + 2
+
+
 def _identify_window(sc: Scenario, samp: list[complex]) -> tuple[float, float, int, list[complex]]:
     """Start, end and stride of the identification window, and the roots it can observe.
 
@@ -434,11 +532,18 @@ def verify_scenario(
     cfg_lin = quantize(lin)
     step("linear-regime run")
     lrun = simulate.simulate(lin, cfg_lin)
+    ident_sc, ident_cfg, ident_run = lin, cfg_lin, lrun
+    if _on_slide(sc) and v.sampled and v.sampled[0].real < 0 and _startup_sticks(lin, lrun, v):
+        step("slide experiment")
+        ident_sc, ranges = slide_experiment(sc, v.sampled)
+        ident_cfg = quantize(ident_sc, ranges)
+        ident_run = simulate.simulate(ident_sc, ident_cfg)
+        v.traces["slide"] = ident_run
     step("identification")
-    if lrun.diverged:
-        v.checks.append(Check("linear-regime run", False, f"simulation {lrun.status}"))
+    if ident_run.diverged:
+        v.checks.append(Check("linear-regime run", False, f"simulation {ident_run.status}"))
     else:
-        _identify_and_compare(v, lin, lrun, cfg_lin)
+        _identify_and_compare(v, ident_sc, ident_run, ident_cfg)
 
     # (e) settling time against the linear prediction of the same response, or the nonlinear
     # behaviour the paper predicts
@@ -507,7 +612,16 @@ def _identify_and_compare(
     samp = list(v.sampled)
     if not samp:
         return
-    start, end, stride, included = _identify_window(sc, samp)
+    if _on_slide(sc) and sc.reference.rise > 0:
+        start, end, stride, included, order = _slide_window(sc, samp)
+        v.notes.append(
+            f"slide experiment: {sc.reference.hold:.4g} s of sliding, then the ramp speeds up "
+            f"by {sc.reference.amplitude / sc.reference.rise:.3g} m/s for "
+            f"{sc.reference.rise:.4g} s (position full scale {cfg.scales.pos[0]:g} m)"
+        )
+    else:
+        start, end, stride, included = _identify_window(sc, samp)
+        order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
     dom = samp[0].real
     t = res.t
     sel = (t >= start) & (t <= end)
@@ -516,7 +630,6 @@ def _identify_and_compare(
         return
     v.traces["identification_window"] = (start, end)
     v.notes.append(_window_note(sc, res, start, end, sel))
-    order = len(included) + (2 if sc.reference.kind == "ramp" else 1)
     ident = _pencil(t[sel], _window_data(sc, res.col, res.col("ref"), sel), order, stride, dom)
     v.identified = ident
     targets = _targets(v, included)

@@ -379,6 +379,7 @@ static const layout_t layout[] = {
     M(sim_plant_params_t, two_link_arm), M(sim_plant_params_t, linear),
     S(sim_ref_t), M(sim_ref_t, kind), M(sim_ref_t, amplitude), M(sim_ref_t, t0),
     M(sim_ref_t, period), M(sim_ref_t, duration), M(sim_ref_t, hold), M(sim_ref_t, velocity),
+    M(sim_ref_t, rise),
     S(sim_run_cfg_t), M(sim_run_cfg_t, rate_hz), M(sim_run_cfg_t, duration),
     M(sim_run_cfg_t, substeps), M(sim_run_cfg_t, computation_delay),
     M(sim_run_cfg_t, sense_delay), M(sim_run_cfg_t, act_delay), M(sim_run_cfg_t, act_limit),

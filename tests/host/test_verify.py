@@ -91,6 +91,54 @@ def test_friction_stage_settling_is_judged_on_a_step_on_the_slide():
     assert 0.75 * v0 < xd.min() and xd.max() < 1.25 * v0
 
 
+def test_friction_stage_keeps_the_start_up_window_while_the_stage_slides():
+    # gupta2020-pid-tdf-stable (Gupta et al. 2020, Table 1, T = 2.5): the start-up window's
+    # velocity stays above half the sliding speed (0.00743 m/s of 0.00843, docs/design-tools.md),
+    # so no slide experiment runs and the integrator's root -14.598 is identified there to 1 %.
+    v = verify.verify_scenario(scenario.load(SCN / "gupta2020-pid-tdf-stable.toml"))
+    assert v.passed, [c for c in v.checks if not c.passed]
+    assert "slide" not in v.traces
+    assert not any(n.startswith("slide experiment") for n in v.notes)
+    real = next(z for z in v.sampled if abs(z.imag) < 1e-9)
+    assert abs(real + 14.598) < 1e-3  # the sampled model's real root (verify's own spectrum)
+    best = min(v.identified, key=lambda z: abs(z - real))
+    assert abs(best.real - real.real) <= 0.01 * abs(real.real)
+    assert abs(best.imag) <= 0.01 * abs(real.real)
+
+
+def test_designed_pid_tdf_roots_are_identified_from_the_slide_experiment():
+    # scenarios/gupta2020-pid-tdf-designed.toml is what `tauctl design
+    # scenarios/gupta2020-pid-tdf-stable.toml --within 3 --objective robust --decay-min 20`
+    # writes (its provenance; continuous -66.7084, sampled -69.2745 1/s). Its start-up window
+    # lies in the stick-to-slide transition (stage velocity down to 0.00114 m/s); the slide
+    # experiment (SLIDE_SETTLE / |Re s1| of sliding, then 5 % faster for 1 / |Re s1|) identifies
+    # the sampled roots -69.27 and -79.17 +- 69.42j to verify's 1 %.
+    sc = scenario.load(SCN / "gupta2020-pid-tdf-designed.toml")
+    v = verify.verify_scenario(sc)
+    assert v.passed, [c for c in v.checks if not c.passed]
+    assert abs(v.sampled[0].real + 69.2745) < 1e-3
+    assert any("stick-to-slide transition" in n for n in v.notes)
+    run = v.traces["slide"]
+    ex, _ranges = verify.slide_experiment(sc, v.sampled)
+    # before the pulse the stage slides steadily (within 0.1 % of its speed: the start-up has
+    # died out); in the identification window after the 5 % pulse it stays within 5 % of that
+    # speed (no stick: the regime the sampled model is linearised about)
+    t_pulse = ex.reference.t0 + ex.reference.hold
+    xd = run.col("X_dot")
+    before = (run.t > 0.8 * t_pulse) & (run.t < t_pulse)
+    v0 = sc.reference.velocity
+    assert np.all(np.abs(xd[before] - v0) < 1e-3 * v0)
+    start, end = v.traces["identification_window"]
+    assert start > t_pulse + ex.reference.rise
+    window = (run.t >= start) & (run.t <= end)
+    assert np.all(np.abs(xd[window] - v0) < 0.05 * v0)
+    # the simulator's reference (C) and the model's (Python) agree exactly on the pulse
+    ref = np.array([sampled.reference(ex, tk)[0] for tk in run.t])
+    assert np.array_equal(run.col("ref"), ref)
+    ident = next(c for c in v.checks if c.name.startswith("identified vs sampled"))
+    assert "-69.274" in ident.detail and "-79.171 + 69.421j" in ident.detail
+
+
 def test_verify_checks_hopf_amplitude_on_the_limit_cycle_scenario():
     # Szaksz-Stepan Eq. (48) at 1.01 kp_cr; the check compares at the sampled loop's kp_cr
     v = verify.verify_scenario(scenario.load(SCN / "szaksz2021-pd-hopf.toml"))

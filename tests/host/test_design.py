@@ -191,9 +191,10 @@ def test_pid_tdf_gupta_within_a_factor_3(pid_design, tmp_path):
     assert d.passed and d.ms < 2.0
     # On the written file, verify's spectral and settling checks pass: the sampled roots lie
     # within the rate-derived bound of the continuous ones, and the firmware's settling on the
-    # step on the slide is within 5 % of the linear prediction. (Its identification check does
-    # not pass on this plant's start-up window: docs/design-tools.md, PID+TDF.)
+    # step on the slide is within 5 % of the linear prediction; its roots are identified to 1 %
+    # from verify's slide experiment (its start-up window nearly sticks: docs/verification.md).
     v = verify.verify_scenario(sc)
+    assert v.passed, [c for c in v.checks if not c.passed]
     checks = {c.name.split(" (")[0]: c for c in v.checks}
     assert checks["sampled vs continuous"].passed, checks["sampled vs continuous"].detail
     settle = next(c for c in v.checks if c.name.startswith("settling time"))

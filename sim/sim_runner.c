@@ -160,6 +160,43 @@ static int64_t event_period(double periods, double Ts, double *off)
     return (int64_t)w;
 }
 
+/* The encoder's span: 2 pi rad for a rotary encoder (by plant kind when cfg says -1), else 1 m. */
+static double encoder_span(const sim_plant_t *p, const sim_run_cfg_t *cfg)
+{
+    int rotary = cfg->encoder_rotary;
+    if (rotary < 0) {
+        rotary = (p->kind == SIM_PLANT_FLEXIBLE_JOINT || p->kind == SIM_PLANT_TWO_LINK_ARM);
+    }
+    return rotary ? SIM_TWO_PI : 1.0;
+}
+
+/* Every entry of the sensing ring (hs entries of q, q') holds the initial state: the constant
+ * past before t = 0. */
+static void history_fill(double *hq, uint32_t hs, int nc, const double *q0, const double *qd0)
+{
+    for (uint32_t j = 0; j < hs; j++) {
+        memcpy(hq + (size_t)j * nc * 2, q0, sizeof(double) * nc);
+        memcpy(hq + (size_t)j * nc * 2 + nc, qd0, sizeof(double) * nc);
+    }
+}
+
+/* The end of a period: the time reached, then divergence or the sink's stop request end the run
+ * (returns 1, res->status set). */
+static int period_done(const sim_plant_t *p, const sim_run_cfg_t *cfg, sim_run_result_t *res,
+                       double t_end, int stop)
+{
+    res->t_end = t_end;
+    if (!sim_plant_ok(p, cfg->bound)) {
+        res->status = SIM_RUN_DIVERGED;
+        return 1;
+    }
+    if (stop) {
+        res->status = SIM_RUN_STOPPED;
+        return 1;
+    }
+    return 0;
+}
+
 /* The loop of sim_run with cfg->timing active: every sample's sensing instant and every
  * command's arrival is looked up from its counter-based draw, and the period is split at each
  * one that falls inside it. */
@@ -171,11 +208,7 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
     const int64_t n_periods = sim_run_periods(cfg);
     const int nc = p->n_coords;
     const int ncol = sim_run_columns(p);
-    int rotary = cfg->encoder_rotary;
-    if (rotary < 0) {
-        rotary = (p->kind == SIM_PLANT_FLEXIBLE_JOINT || p->kind == SIM_PLANT_TWO_LINK_ARM);
-    }
-    const double span = rotary ? SIM_TWO_PI : 1.0;
+    const double span = encoder_span(p, cfg);
     const double dact = cfg->act_delay + (cfg->computation_delay ? Ts : 0.0);
 
     /* Sample j is taken at t_j - sense_delay - b_j and used at tick j; command i is computed at
@@ -197,10 +230,7 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
     }
     double q0[SIM_MAX_COORDS], qd0[SIM_MAX_COORDS];
     sim_plant_coords(p, q0, qd0);
-    for (uint32_t j = 0; j < hs; j++) {
-        memcpy(hq + (size_t)j * nc * 2, q0, sizeof(double) * nc);
-        memcpy(hq + (size_t)j * nc * 2 + nc, qd0, sizeof(double) * nc);
-    }
+    history_fill(hq, hs, nc, q0, qd0);
 
     sim_rng_t rng;
     sim_rng_seed(&rng, cfg->seed);
@@ -325,13 +355,7 @@ static tau_err_t run_timed(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn
                 u_in = hcmd[(uint64_t)i & (hu - 1u)];
             }
         }
-        res->t_end = tk + Ts;
-        if (!sim_plant_ok(p, cfg->bound)) {
-            res->status = SIM_RUN_DIVERGED;
-            break;
-        }
-        if (stop) {
-            res->status = SIM_RUN_STOPPED;
+        if (period_done(p, cfg, res, tk + Ts, stop)) {
             break;
         }
     }
@@ -367,11 +391,7 @@ tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctr
     const int64_t n_periods = sim_run_periods(cfg);
     const int nc = p->n_coords;
     const int ncol = sim_run_columns(p);
-    int rotary = cfg->encoder_rotary;
-    if (rotary < 0) {
-        rotary = (p->kind == SIM_PLANT_FLEXIBLE_JOINT || p->kind == SIM_PLANT_TWO_LINK_ARM);
-    }
-    const double span = rotary ? SIM_TWO_PI : 1.0;
+    const double span = encoder_span(p, cfg);
 
     int64_t ms, ma;
     double fs, fa;
@@ -389,10 +409,7 @@ tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctr
     }
     double q0[SIM_MAX_COORDS], qd0[SIM_MAX_COORDS];
     sim_plant_coords(p, q0, qd0);
-    for (uint32_t j = 0; j < hs; j++) {
-        memcpy(hq + (size_t)j * nc * 2, q0, sizeof(double) * nc);
-        memcpy(hq + (size_t)j * nc * 2 + nc, qd0, sizeof(double) * nc);
-    }
+    history_fill(hq, hs, nc, q0, qd0);
     for (uint32_t j = 0; j < hu; j++) {
         hcmd[j] = 0.0;
     }
@@ -487,13 +504,7 @@ tau_err_t sim_run_sink(sim_plant_t *p, const sim_run_cfg_t *cfg, sim_ctrl_fn ctr
                 }
             }
         }
-        res->t_end = tk + Ts;
-        if (!sim_plant_ok(p, cfg->bound)) {
-            res->status = SIM_RUN_DIVERGED;
-            break;
-        }
-        if (stop) {
-            res->status = SIM_RUN_STOPPED;
+        if (period_done(p, cfg, res, tk + Ts, stop)) {
             break;
         }
     }

@@ -576,8 +576,6 @@ def ig_eigenvalues(dde: DDE, N: int) -> np.ndarray:
     Returns them [1/s], unsorted. For an ODE (tau_max = 0) returns the eigenvalues of
     A0 + sum Ak.
     """
-    import scipy.linalg
-
     tau_max = dde.tau_max
     n = dde.n
     if tau_max == 0.0:
@@ -596,7 +594,9 @@ def ig_eigenvalues(dde: DDE, N: int) -> np.ndarray:
         big[:n, n:] += np.kron(ell[None, 1:], (a @ v) / scale)
     big[n:, :n] = np.kron(d[1:, :1], v.T)
     big[n:, n:] = np.kron(d[1:, 1:], np.eye(r))
-    return scipy.linalg.eigvals(big, check_finite=False) * scale
+    # LAPACK dgeev (balanced), as scipy.linalg.eigvals; numpy's spares a small command scipy's
+    # import (a quarter of a second)
+    return np.linalg.eigvals(big) * scale
 
 
 # ---------------------------------------------------------------------------- Newton

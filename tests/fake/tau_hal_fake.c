@@ -91,6 +91,11 @@ tau_err_t tau_hal_encoder_read(uint8_t ch, int32_t *count)
     return TAU_OK;
 }
 
+uint32_t tau_hal_sense(uint32_t *t_us, int32_t count[TAU_HAL_N_ENCODERS])
+{
+    return tau_hal_sense_reads(t_us, count);
+}
+
 uint8_t tau_hal_analog_count(void)
 {
     return tau_hal_fake.n_analog;

@@ -5,9 +5,9 @@
 
 runs tauctl-tick.elf (tools/bitexact/tick: the STM32G474 board HAL with its buses in RAM, the
 firmware library, the loop) under qemu with the instruction counter's trace, and writes
-J = {"loop": {kind: {...}}}: per kind, the interrupt (TIM6_DAC_IRQHandler -> board_control_tick
--> tau_loop_tick: encoder reads, velocity estimates, controller, limits, watchdog, telemetry
-snapshot, PWM write) in steady state, the tick that applies a gain swap, the thread's
+J = {"loop": {kind: {...}}}: per kind, the interrupt (TIM6_DAC_IRQHandler -> tau_loop_tick: the
+HAL's sensor sample of the time base and both encoders, velocity estimates, controller, limits,
+watchdog, telemetry snapshot, PWM write) in steady state, the tick that applies a gain swap, the thread's
 telemetry read and the thread's side of the swap (tau_loop_cfg_begin + tau_loop_cfg_commit).
 Instructions are the plugin's exact counts (the trace lines; the mark counts must agree);
 cycles are m4_cycles.py's estimate over the same trace, with the percentage of the control
@@ -45,8 +45,9 @@ EV_ENABLE, EV_SWAP, EV_FEED, EV_SETPOINT = 1, 16, 32, 64
 #: tick targets [instructions per interrupt]
 TARGETS = {"pid_tdf": 300, "pd": 200}
 #: board_hal.c functions the interrupt runs (TIM6 handler, encoder, actuator, time, gates)
-HAL_PATH = ("TIM6_DAC_IRQHandler", "tau_hal_encoder_read", "tau_hal_actuator_write",
-            "tau_hal_time_us", "tau_hal_actuator_enable", "tau_hal_fault_set")
+HAL_PATH = ("TIM6_DAC_IRQHandler", "tau_hal_sense", "tau_hal_encoder_read",
+            "tau_hal_actuator_write", "tau_hal_time_us", "tau_hal_actuator_enable",
+            "tau_hal_fault_set")
 LIB_CALLS = ("memset", "memcpy", "memmove", "__aeabi_memset", "__aeabi_memcpy")
 
 

@@ -51,6 +51,18 @@ void tau_hal_critical_exit(uint32_t state);
  * disconnected), TAU_ERR_RANGE if the reading is invalid (simulator: non-finite plant state). [isr] */
 tau_err_t tau_hal_encoder_read(uint8_t ch, int32_t *count);
 
+/* The period's sample in one call, as the control loop's common path takes it: *t_us =
+ * tau_hal_time_us(), then count[ch] as tau_hal_encoder_read(ch, &count[ch]) for ch = 0, 1 in
+ * that order, with the same effects (a failed read leaves its count[ch] unwritten and clears
+ * the port's error latch as that read would). Returns a mask: bit ch set where the read of
+ * encoder ch did not return TAU_OK; 0 when both were read. A port reads the time base and both
+ * counters here without a call per channel. [isr] */
+uint32_t tau_hal_sense(uint32_t *t_us, int32_t count[TAU_HAL_N_ENCODERS]);
+
+/* tau_hal_sense from the functions above, one call per channel: for a port with no faster way
+ * (libtau provides it; tau_hal_sense may return it). [isr] */
+uint32_t tau_hal_sense_reads(uint32_t *t_us, int32_t count[TAU_HAL_N_ENCODERS]);
+
 /* Number of analog channels this port provides (0..TAU_HAL_N_ANALOG). [any] */
 uint8_t tau_hal_analog_count(void);
 

@@ -17,6 +17,8 @@
 
 #include <stdint.h>
 
+#include "tau/tau_loop.h"
+
 #define BOARD_SYSCLK_HZ 170000000u /* SYSCLK = HCLK = PCLK1 = PCLK2 [Hz] */
 #define BOARD_PWM_HZ 20000u        /* PWM carrier [Hz] */
 #define BOARD_PWM_DEADTIME_NS 200u /* bridge dead time [ns] */
@@ -34,8 +36,9 @@ extern const uint8_t board_actuator_mode;
 #define BOARD_CAN_NODE 1u
 #define BOARD_DELAY_CAPACITY 4096u /* per buffer; TAU_LOOP_N_DELAY buffers */
 
-/* Called by the TIM6 interrupt once per control period (main.c runs tau_loop_tick). */
-void board_control_tick(void);
+/* The control loop: main.c owns and initialises it; the TIM6 interrupt calls tau_loop_tick on it
+ * once per control period (the handler ticks it directly: no call in between). */
+extern tau_loop_t board_loop;
 
 /* Clock tree: HSI16 -> PLL -> 170 MHz in range-1 boost mode, flash wait states set first.
  * Returns 0, or -1 if an oscillator or the PLL did not become ready. */

@@ -230,7 +230,7 @@ void TIM6_DAC_IRQHandler(void)
 {
     if ((TIM_SR(TIM6_BASE) & TIM_SR_UIF) != 0u) {
         TIM_SR(TIM6_BASE) = ~TIM_SR_UIF; /* rc_w0: write 0 clears, 1 leaves */
-        board_control_tick();
+        tau_loop_tick(&board_loop);
     }
 }
 
@@ -272,6 +272,23 @@ tau_err_t tau_hal_encoder_read(uint8_t ch, int32_t *count)
         *count = (int32_t)ext;
     }
     return TAU_OK;
+}
+
+/* The time base and both counters in one pass over APB1 (TIM2, TIM4 and TIM5 share its base):
+ * both status registers are tested with one branch, and only a latched error flag takes the
+ * per-channel reads (each clears its flag and reports its channel). */
+uint32_t tau_hal_sense(uint32_t *t_us, int32_t count[TAU_HAL_N_ENCODERS])
+{
+    *t_us = TIM_CNT(TIM5_BASE);
+    if (((TIM_SR(TIM2_BASE) | TIM_SR(TIM4_BASE)) & (TIM_SR_TERRF | TIM_SR_IERRF)) != 0u) {
+        return tau_hal_sense_reads(t_us, count); /* reads the time base again: a later sample */
+    }
+    count[0] = (int32_t)TIM_CNT(TIM2_BASE);
+    uint32_t ext = hal.enc1_ext; /* as tau_hal_encoder_read(1, ...) */
+    ext += (uint32_t)(int32_t)(int16_t)(uint16_t)(TIM_CNT(TIM4_BASE) - ext);
+    hal.enc1_ext = ext;
+    count[1] = (int32_t)ext;
+    return 0;
 }
 
 uint8_t tau_hal_analog_count(void)

@@ -3,7 +3,7 @@
  *
  *   reset -> tau_hal_init (clocks, pins, peripherals) -> tau_loop_init (disabled, safe defaults)
  *         -> tau_can_init (node BOARD_CAN_NODE) -> TIM6 every BOARD_LOOP_PERIOD_US:
- *   [isr]     TIM6_DAC_IRQHandler -> board_control_tick -> tau_loop_tick
+ *   [isr]     TIM6_DAC_IRQHandler -> tau_loop_tick(&board_loop)
  *   [thread]  tau_can_poll (commands, parameters, heartbeat, telemetry), then sleep until the
  *             next interrupt.
  * The loop starts disabled with kind NONE; the host configures and enables it over CAN. If the
@@ -21,7 +21,7 @@
 #include "tau/tau_can.h"
 #endif
 
-static tau_loop_t loop;
+tau_loop_t board_loop; /* board.h: the TIM6 interrupt ticks it */
 static tau_loop_cfg_t loop_cfg;
 static int32_t delay_buf[TAU_LOOP_N_DELAY][BOARD_DELAY_CAPACITY];
 #if defined(TAU_HAVE_tau_can)
@@ -33,11 +33,6 @@ extern const uint8_t __build_id_note[];
 extern const uint8_t __code_sha256[];
 static const tau_can_version_t image_version = { &__build_id_note[16], __code_sha256 };
 #endif
-
-void board_control_tick(void)
-{
-    tau_loop_tick(&loop);
-}
 
 static void halt(void)
 {
@@ -59,13 +54,13 @@ int main(void)
         storage.buf[i] = delay_buf[i];
         storage.capacity[i] = BOARD_DELAY_CAPACITY;
     }
-    if (tau_loop_init(&loop, &loop_cfg, &storage) != TAU_OK) {
+    if (tau_loop_init(&board_loop, &loop_cfg, &storage) != TAU_OK) {
         halt();
     }
 #if defined(TAU_HAVE_tau_can)
     tau_can_cfg_default(&can_cfg, BOARD_CAN_NODE, BOARD_LOOP_PERIOD_US);
     can_cfg.version = &image_version;
-    if (tau_can_init(&can, &can_cfg, &loop) != TAU_OK) {
+    if (tau_can_init(&can, &can_cfg, &board_loop) != TAU_OK) {
         halt();
     }
 #endif
@@ -77,7 +72,7 @@ int main(void)
 #if defined(TAU_HAVE_tau_can)
         tau_can_poll(&can);
 #endif
-        tau_hal_led_set((tau_loop_faults(&loop) != 0u) ? 2u : 1u);
+        tau_hal_led_set((tau_loop_faults(&board_loop) != 0u) ? 2u : 1u);
         m4_wfi(); /* woken by the next tick or CAN frame */
     }
 }

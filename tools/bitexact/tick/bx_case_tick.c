@@ -8,7 +8,7 @@
  *   1. the thread's requests of the row: enable, setpoint, watchdog feed, and the gain swap
  *      (tau_loop_cfg_begin ... tau_loop_cfg_commit; the edit in between is harness code, not
  *      counted);
- *   2. the interrupt: TIM6_DAC_IRQHandler -> board_control_tick -> tau_loop_tick, reading the
+ *   2. the interrupt: TIM6_DAC_IRQHandler -> tau_loop_tick(&board_loop), reading the
  *      encoders and writing the PWM compare registers through board_hal.c;
  *   3. the thread's telemetry read (tau_loop_telemetry_read).
  *
@@ -26,21 +26,14 @@
 void TIM6_DAC_IRQHandler(void);
 
 typedef struct {
-    tau_loop_t loop;
     tau_loop_cfg_t cfg;
     int32_t num, den;
 } tick_case_t;
 
 typedef char bx_tick_fits[(sizeof(tick_case_t) <= BX_STATE_BYTES) ? 1 : -1];
 
-static tau_loop_t *tick_loop;
-
-/* main.c's board_control_tick, for the loop of this case; in .ramfunc beside the handler, as
- * ramfunc.ld places main.c's on the target (no long-branch veneer between them). */
-__attribute__((section(".ramfunc.board_control_tick"), noinline)) void board_control_tick(void)
-{
-    tau_loop_tick(tick_loop);
-}
+/* main.c's loop object (board.h), which the board's TIM6 handler ticks: this case's loop. */
+tau_loop_t board_loop;
 
 static tau_err_t tick_init(void *state, const int32_t *p, uint32_t *state_bytes)
 {
@@ -55,8 +48,7 @@ static tau_err_t tick_init(void *state, const int32_t *p, uint32_t *state_bytes)
         st.capacity[i] = cap;
     }
     *state_bytes = (uint32_t)sizeof(tau_loop_t);
-    tick_loop = &s->loop;
-    return tau_loop_init(&s->loop, &s->cfg, &st);
+    return tau_loop_init(&board_loop, &s->cfg, &st);
 }
 
 static void tick_step(void *state, const int32_t *in, int32_t *out)
@@ -73,24 +65,24 @@ static void tick_step(void *state, const int32_t *in, int32_t *out)
 
     bx_mark();
     if (ev & 1u) {
-        tau_loop_enable(&s->loop, true);
+        tau_loop_enable(&board_loop, true);
     }
     if (ev & 2u) {
-        tau_loop_enable(&s->loop, false);
+        tau_loop_enable(&board_loop, false);
     }
     if (ev & 16u) {
-        tau_loop_cfg_t *sh = tau_loop_cfg_begin(&s->loop);
+        tau_loop_cfg_t *sh = tau_loop_cfg_begin(&board_loop);
         if (sh != NULL) {
             bx_loop_cfg_scale(sh, s->num, s->den);
-            (void)tau_loop_cfg_commit(&s->loop);
+            (void)tau_loop_cfg_commit(&board_loop);
         }
     }
     if (ev & 32u) {
-        tau_loop_watchdog_feed(&s->loop);
+        tau_loop_watchdog_feed(&board_loop);
     }
     if (ev & 64u) {
         tau_loop_setpoint_t sp = {.r = {in[3], in[4], in[5], in[6], in[7]}, .u_ff = in[8]};
-        (void)tau_loop_set_setpoint(&s->loop, &sp);
+        (void)tau_loop_set_setpoint(&board_loop, &sp);
     }
     bx_mark();
 
@@ -100,7 +92,7 @@ static void tick_step(void *state, const int32_t *in, int32_t *out)
 
     tau_loop_telemetry_t t;
     bx_mark();
-    tau_err_t err = tau_loop_telemetry_read(&s->loop, &t);
+    tau_err_t err = tau_loop_telemetry_read(&board_loop, &t);
     bx_mark();
     out[0] = t.u;
     out[1] = (int32_t)t.status;

@@ -41,24 +41,27 @@ static int64_t v0_exact(int32_t m, unsigned s, int64_t d)
     return (((int64_t)1 << (s - 1u)) + d * m) >> s;
 }
 
-/* v0 made non-decreasing in d (negated for a negative mantissa) and its Q31 bounds likewise. */
-static bool v0_below(int32_t m, unsigned s, int64_t d)
+/* v0 made non-decreasing in d (negated for a negative mantissa) and its bounds [-lim, lim]
+ * likewise. */
+static bool v0_below(int32_t m, unsigned s, int64_t lim, int64_t d)
 {
     int64_t v = v0_exact(m, s, d);
-    return (m < 0) ? (v > INT32_MAX) : (v < INT32_MIN);
+    return (m < 0) ? (v > lim) : (v < -lim);
 }
 
-static bool v0_above(int32_t m, unsigned s, int64_t d)
+static bool v0_above(int32_t m, unsigned s, int64_t lim, int64_t d)
 {
     int64_t v = v0_exact(m, s, d);
-    return (m < 0) ? (v < INT32_MIN) : (v > INT32_MAX);
+    return (m < 0) ? (v < -lim) : (v > lim);
 }
 
-/* The count differences whose v0 fits Q31 (v0 is monotonic in d, so they form an interval):
- * [dlo, dlo + width), by two bisections over the int32 differences; a window of all 2^32 is
- * cut to 2^32 - 1 (the difference left out takes the full step). Empty unless s is in [1, 32]. */
+/* The count differences whose v0 has |v0| <= c->limit (so it fits Q31; v0 is monotonic in d, so
+ * they form an interval): [dlo, dlo + width), by two bisections over the int32 differences; a
+ * window of all 2^32 is cut to 2^32 - 1 (the difference left out takes the full step). Empty
+ * unless s is in [1, 32]. */
 static void window(tau_vel_t *c, int32_t m, unsigned s)
 {
+    const int64_t lim = c->limit;
     c->dlo = 0;
     c->dwidth_run = 0;
     if (s < 1u || s > 32u) {
@@ -67,7 +70,7 @@ static void window(tau_vel_t *c, int32_t m, unsigned s)
     int64_t lo = INT32_MIN, hi = (int64_t)INT32_MAX + 1;
     while (lo < hi) { /* first d not below the range */
         int64_t mid = lo + (hi - lo) / 2;
-        if (!v0_below(m, s, mid)) {
+        if (!v0_below(m, s, lim, mid)) {
             hi = mid;
         } else {
             lo = mid + 1;
@@ -78,7 +81,7 @@ static void window(tau_vel_t *c, int32_t m, unsigned s)
     hi = (int64_t)INT32_MAX + 1;
     while (lo < hi) { /* first d above the range */
         int64_t mid = lo + (hi - lo) / 2;
-        if (v0_above(m, s, mid)) {
+        if (v0_above(m, s, lim, mid)) {
             hi = mid;
         } else {
             lo = mid + 1;
@@ -116,6 +119,7 @@ tau_err_t tau_vel_init(tau_vel_t *c, const tau_vel_cfg_t *cfg)
         return err;
     }
     c->bound = 0;
+    c->limit = TAU_Q31_MAX;
     bind(c, cfg);
     tau_vel_reset(c);
     return TAU_OK;
@@ -142,6 +146,22 @@ tau_err_t tau_vel_set_cfg(tau_vel_t *c, const tau_vel_cfg_t *cfg)
     }
     bind(c, cfg);
     gate(c);
+    return TAU_OK;
+}
+
+tau_err_t tau_vel_set_limit(tau_vel_t *c, tau_q31_t limit)
+{
+    if (c == NULL) {
+        return TAU_ERR_NULL;
+    }
+    if (limit < 0) {
+        return TAU_ERR_RANGE;
+    }
+    if (limit != c->limit) {
+        c->limit = limit;
+        window(c, c->m, (unsigned)(uint8_t)c->s);
+        gate(c);
+    }
     return TAU_OK;
 }
 

@@ -138,6 +138,10 @@ static void test_vel_reset_primes_again_and_config_is_checked(void **state)
     assert_int_equal(tau_vel_set_cfg(&c, &twice), TAU_OK);
     assert_int_equal(tau_vel_step(&c, 1000008), 8);
     assert_int_equal(tau_vel_set_cfg(&c, &bad), TAU_ERR_RANGE);
+    assert_int_equal(tau_vel_set_limit(NULL, 5), TAU_ERR_NULL);
+    assert_int_equal(tau_vel_set_limit(&c, -1), TAU_ERR_RANGE);
+    assert_int_equal(tau_vel_set_limit(&c, 0), TAU_OK);
+    assert_int_equal(tau_vel_step(&c, 1000016), 16); /* a limit changes no output */
 }
 
 /* Output and status step by step against an exact integer model of the law, for shifts inside
@@ -238,8 +242,9 @@ static int64_t last_fitting(int32_t m, unsigned s)
 /* The filtered fast step decides "v0 fits Q31" by a count-difference window derived at bind:
  * 1.2 M steps whose differences sit on and next to both edges of that window (found here by
  * bisection on a 128-bit reference), for random scales with shifts 1..32 of both signs,
- * changed mid-run by set_cfg (the window is derived again), against the exact model of the
- * previous test: output and status every step. */
+ * changed mid-run by set_cfg (the window is derived again), half of them with a caller's limit
+ * (tau_vel_set_limit), against the exact model of the previous test: output and status every
+ * step. */
 static void test_vel_window_edges_match_exact_model(void **state)
 {
     (void)state;
@@ -257,6 +262,10 @@ static void test_vel_window_edges_match_exact_model(void **state)
         tau_vel_cfg_t cfg = {{m, (int8_t)sh}, (int32_t)0x2E147AE1};
         tau_vel_t c;
         assert_int_equal(tau_vel_init(&c, &cfg), TAU_OK);
+        if (cfgs % 2 == 1) { /* a caller's limit narrows the fast window, never the outputs */
+            assert_int_equal(tau_vel_set_limit(&c, (int32_t)(rng() >> (33u + rng() % 24u))),
+                             TAU_OK);
+        }
         int32_t am = m < 0 ? -m : m;
         int64_t hi_d = last_fitting(am, sh); /* for m < 0 the edges mirror (v0 is odd + 1/2) */
         int64_t edges[6] = {hi_d - 1, hi_d, hi_d + 1, -hi_d - 2, -hi_d - 1, -hi_d};

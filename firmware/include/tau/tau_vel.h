@@ -42,7 +42,8 @@ typedef struct {
     uint32_t prev;     /* previous count (as unsigned, for the modular difference) */
     int32_t dlo;       /* the filtered fast step's count differences: [dlo, dlo + dwidth), */
     uint32_t dwidth;   /* those whose v0 fits Q31; dwidth is 0 while that step is gated off */
-    uint32_t dwidth_run; /* the window's width for the current scale */
+    uint32_t dwidth_run; /* the window's width for the current scale and limit */
+    tau_q31_t limit;   /* the window keeps |v0| <= limit (tau_vel_set_limit) */
     uint32_t status;
     int8_t s;          /* scale shift (the full step's tau_gain_mul_flag uses {m, s}) */
     uint8_t have_prev;
@@ -61,6 +62,14 @@ void tau_vel_reset(tau_vel_t *c);
 
 /* Swap scale/beta at a step boundary (filter state and previous count kept). Errors as init. */
 tau_err_t tau_vel_set_cfg(tau_vel_t *c, const tau_vel_cfg_t *cfg);
+
+/* A caller's range limit on the output, in [0, TAU_Q31_MAX] (TAU_Q31_MAX after init): the filtered
+ * fast step then runs only for count differences whose unfiltered velocity v0 has |v0| <= limit,
+ * every other step as before, so the outputs are unchanged. Its use: the filtered output lies
+ * between the previous output and v0 (rounding included, docs/firmware.md), so after an output
+ * with |v| <= limit that step's output has |v| <= limit too, and a caller that range-checks the
+ * output needs no test after it. TAU_ERR_NULL; TAU_ERR_RANGE for a negative limit. */
+tau_err_t tau_vel_set_limit(tau_vel_t *c, tau_q31_t limit);
 
 /* One period with the latest encoder count; returns the velocity (Q31). Never fails. */
 tau_q31_t tau_vel_step(tau_vel_t *c, int32_t count);

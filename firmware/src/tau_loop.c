@@ -18,6 +18,15 @@
 #define BARRIER() ((void)0)
 #endif
 
+/* The value of p without what the compiler knows of it: the common path's snapshot pointer is
+ * then one base register for every field, not L plus a scaled slot index per access. */
+#if defined(__GNUC__)
+#define OPAQUE(p) __asm__("" : "+r"(p))
+#else
+#define OPAQUE(p) ((void)0)
+#endif
+
+#define SENSE_FAULTS 0xffu /* a sensing result's fault bits; status bits above (VEL_PRIMING) */
 #define CTRL_STATUS_MASK 0xffu /* controller bits copied into the loop status */
 #define SWAP_NEW_ENTRIES (1u << 31) /* requests(): the swap changed the kind's snapshot entries */
 
@@ -403,8 +412,9 @@ static void enc_bind(tau_loop_t *L, const tau_loop_cfg_t *cfg)
             e->key_g = g;
             e->key_lim = cfg->pos_limit[i];
         }
-        e->vlim = cfg->vel_limit[i];
-        e->vlim2 = 2u * (uint32_t)cfg->vel_limit[i];
+        /* the estimator's filtered fast step keeps |v0| <= vel_limit: its output is then within
+         * the limit, given the last one was (vel_fast) */
+        (void)tau_vel_set_limit(&L->vest[i], cfg->vel_limit[i]); /* >= 0: checked */
     }
     L->wdg_lim = cfg->watchdog_ticks - 1u; /* 0 (off) wraps to "never" */
     L->u_min = cfg->u_min;
@@ -661,35 +671,38 @@ static TAU_ALWAYS_INLINE tau_q31_t enc_position(const tau_loop_t *L, const tau_l
 }
 
 /* Both encoders into the snapshot t, exactly (prev: the last published snapshot), for the read
- * results e0, e1: count, position (range-checked), velocity (range-checked) of each. A read
- * error keeps the last good measurement (the previous snapshot's) and raises SENSOR. This is
- * the reference the common path's inline arithmetic (sense_fast) reproduces. */
-static __attribute__((noinline)) void sense_exact(tau_loop_t *L, tau_loop_telemetry_t *t,
-                                                  tau_err_t e0, tau_err_t e1, uint32_t *nf,
-                                                  uint32_t *st)
+ * results `failed` (bit i: encoder i's read failed, as tau_hal_sense returns them): count,
+ * position (range-checked), velocity (range-checked) of each. A read error keeps the last good
+ * measurement (the previous snapshot's) and raises SENSOR. Returns the fault bits raised
+ * (SENSE_FAULTS) and TAU_LOOP_STATUS_VEL_PRIMING. This is the reference the common path's
+ * inline arithmetic (pos_fast, vel_fast) reproduces. */
+static __attribute__((noinline)) uint32_t sense_exact(tau_loop_t *L, tau_loop_telemetry_t *t,
+                                                      uint32_t failed)
 {
+    uint32_t bits = 0;
     const tau_loop_cfg_t *cfg = L->active;
     const tau_loop_telemetry_t *prev = &L->telem[(unsigned)(t - L->telem) ^ 1u];
     for (unsigned i = 0; i < TAU_LOOP_N_ENC; i++) {
-        if ((i == 0 ? e0 : e1) != TAU_OK) {
-            *nf |= TAU_LOOP_FAULT_SENSOR;
+        if (((failed >> i) & 1u) != 0u) {
+            bits |= TAU_LOOP_FAULT_SENSOR;
             t->count[i] = prev->count[i];
             t->pos[i] = prev->pos[i];
             t->vel[i] = prev->vel[i];
             continue;
         }
         int32_t cnt = t->count[i];
-        t->pos[i] = enc_position(L, cfg, i, cnt, nf);
+        t->pos[i] = enc_position(L, cfg, i, cnt, &bits);
         tau_q31_t v = tau_vel_step(&L->vest[i], cnt);
         uint32_t vs = L->vest[i].status;
         if ((vs & TAU_STATUS_SAT_ACC) != 0 || tau_q31_abs(v) > cfg->vel_limit[i]) {
-            *nf |= TAU_LOOP_FAULT_VEL_RANGE;
+            bits |= TAU_LOOP_FAULT_VEL_RANGE;
         }
         if ((vs & TAU_VEL_STATUS_PRIMING) != 0) {
-            *st |= TAU_LOOP_STATUS_VEL_PRIMING;
+            bits |= TAU_LOOP_STATUS_VEL_PRIMING;
         }
         t->vel[i] = v;
     }
+    return bits;
 }
 
 /* The out-of-line paths below return a value in the low word and bits in the high word (fault
@@ -722,12 +735,6 @@ static __attribute__((noinline)) uint64_t vel_slow(tau_loop_t *L, unsigned i, in
     return pack(v, bits);
 }
 
-/* The range fault of a fast-path velocity outside the one-compare window (exact). */
-static __attribute__((noinline)) uint32_t vel_range(tau_q31_t v, tau_q31_t lim)
-{
-    return (tau_q31_abs(v) > lim) ? TAU_LOOP_FAULT_VEL_RANGE : 0u;
-}
-
 /* Position of count cnt through the active window: inside it, |position| <= pos_limit and the
  * low word of (bias + cnt·m) >> s is the exact position (UMULL + MLA); outside, enc_position. */
 static TAU_ALWAYS_INLINE tau_q31_t pos_fast(const tau_loop_t *L, unsigned i, int32_t cnt,
@@ -751,7 +758,10 @@ static TAU_ALWAYS_INLINE tau_q31_t pos_fast(const tau_loop_t *L, unsigned i, int
 }
 
 /* Velocity of channel i: tau_vel's filtered fast step inline (the common case), else the full
- * step; the range fault from one unsigned compare, decided exactly when it fails. */
+ * step with its exact range test. The fast step needs none: its window keeps |v0| <= vel_limit
+ * (enc_bind), and the common path runs only after a tick whose velocities were within the limit
+ * (a VEL_RANGE fault latches and leaves it), so the output, which lies between the previous one
+ * and v0 (tau_vel_set_limit), is within the limit too. */
 static TAU_ALWAYS_INLINE tau_q31_t vel_fast(tau_loop_t *L, unsigned i, int32_t cnt,
                                             uint32_t *bits)
 {
@@ -761,13 +771,6 @@ static TAU_ALWAYS_INLINE tau_q31_t vel_fast(tau_loop_t *L, unsigned i, int32_t c
         uint64_t r = vel_slow(L, i, cnt);
         *bits |= (uint32_t)(r >> 32);
         return (int32_t)(uint32_t)r;
-    }
-    const tau_loop_enc_fast_t *e = &L->encf[i];
-    int32_t vlim;
-    uint32_t vlim2;
-    TAU_CTL_LDRD(vlim, vlim2, e, vlim, vlim2);
-    if (TAU_UNLIKELY((uint32_t)v + (uint32_t)vlim > vlim2)) {
-        *bits |= vel_range(v, vlim);
     }
     return v;
 }
@@ -916,21 +919,6 @@ static __attribute__((noinline)) uint64_t clamp_out(const tau_loop_t *L, tau_q31
     return pack(u, cst);
 }
 
-static inline uint32_t t_us_of(const tau_loop_telemetry_t *t)
-{
-    return t->t_us;
-}
-
-/* The watchdog feed (a counter of the thread's): the next tick restarts the count. */
-static TAU_ALWAYS_INLINE void feed_seen(tau_loop_t *L, uint32_t seq)
-{
-    uint32_t feed = L->wdg_feed;
-    if (feed != L->wdg_feed_seen) {
-        L->wdg_feed_seen = feed;
-        L->wdg_start = seq;
-    }
-}
-
 /* Steps 3-7 of a tick on every path but the common one: watchdog, fault latch, controller,
  * actuator and the whole snapshot; then whether the next tick may take the common path. */
 static __attribute__((noinline)) void tick_rest(tau_loop_t *L, tau_loop_telemetry_t *t,
@@ -1038,17 +1026,41 @@ static __attribute__((noinline)) void tick_full(tau_loop_t *L, uint32_t seq)
 
     /* ---- 2. sensors. Every field of the snapshot is written (none is cleared first). */
     tau_loop_telemetry_t *t = &L->telem[L->telem_latest ^ 1u];
-    tau_err_t e0 = tau_hal_encoder_read(0, &t->count[0]);
-    tau_err_t e1 = tau_hal_encoder_read(1, &t->count[1]);
-    sense_exact(L, t, e0, e1, &nf, &st);
+    uint32_t t_sense; /* the snapshot keeps t_us, read at the tick's start */
+    const uint32_t sensed = sense_exact(L, t, tau_hal_sense(&t_sense, t->count));
+    nf |= sensed & SENSE_FAULTS;
+    st |= sensed & ~SENSE_FAULTS;
     if (cfg->n_analog != 0u) { /* else analog[] stays 0 (zeroed at init and at each swap) */
         nf |= analog(cfg, t->analog);
     }
-    feed_seen(L, seq);
     if (wdg_fed) {
         L->wdg_start = seq; /* enabling counts as a feed */
     }
     tick_rest(L, t, seq, t_us, st, nf, faults_before, changed);
+}
+
+/* tick_rest for a common-path tick that raised a fault or reached the watchdog bound: bits as
+ * the common path collects them (fault bits 0..7, status above). */
+static __attribute__((noinline)) void tick_rest_common(tau_loop_t *L, tau_loop_telemetry_t *t,
+                                                       uint32_t seq, uint32_t bits)
+{
+    tick_rest(L, t, seq, t->t_us, bits & ~SENSE_FAULTS, bits & SENSE_FAULTS, 0u, false);
+}
+
+/* The single-axis laws' input (PD, PID_TDF): the position xp of encoder `channel` (read back
+ * from the snapshot just written, rather than keeping all four measurements live in registers
+ * across the watchdog test), the reference r0 and the errors (pos - r[0], vel - r[1]). */
+static TAU_ALWAYS_INLINE void axis_errors(const tau_loop_t *L, const tau_loop_telemetry_t *t,
+                                          const tau_loop_setpoint_t *sp, tau_q31_t *xp,
+                                          tau_q31_t *r0, tau_q31_t *z0, tau_q31_t *z1,
+                                          uint32_t *cst)
+{
+    const unsigned ch = L->channel;
+    int32_t r1;
+    TAU_CTL_LDRD(*r0, r1, sp, r[0], r[1]);
+    *xp = t->pos[ch];
+    *z0 = sub_flag(*xp, *r0, cst);
+    *z1 = sub_flag(t->vel[ch], r1, cst);
 }
 
 /* The common path: no request, no fault latched or raised, the watchdog not expiring, both
@@ -1070,15 +1082,12 @@ void tau_loop_tick(tau_loop_t *L)
     }
     const unsigned slot = L->telem_latest ^ 1u;
     tau_loop_telemetry_t *t = &L->telem[slot];
-    t->t_us = tau_hal_time_us();
-    tau_err_t e0 = tau_hal_encoder_read(0, &t->count[0]);
-    tau_err_t e1 = tau_hal_encoder_read(1, &t->count[1]);
-    uint32_t bits = 0; /* fault bits 0..7 and TAU_LOOP_STATUS_VEL_PRIMING */
+    OPAQUE(t);
+    const uint32_t failed = tau_hal_sense(&t->t_us, t->count);
+    uint32_t bits = 0; /* fault bits (SENSE_FAULTS) and TAU_LOOP_STATUS_VEL_PRIMING */
     tau_q31_t p0, p1, v0, v1;
-    if (TAU_UNLIKELY((e0 | e1) != TAU_OK)) {
-        uint32_t nf = 0, st = 0;
-        sense_exact(L, t, e0, e1, &nf, &st);
-        bits = nf | st;
+    if (TAU_UNLIKELY(failed != 0u)) {
+        bits = sense_exact(L, t, failed);
         TAU_CTL_LDRD(p0, p1, t, pos[0], pos[1]);
         TAU_CTL_LDRD(v0, v1, t, vel[0], vel[1]);
     } else {
@@ -1091,50 +1100,39 @@ void tau_loop_tick(tau_loop_t *L)
         v1 = vel_fast(L, 1, c1, &bits);
         TAU_CTL_STRD(v0, v1, t, vel[0], vel[1]);
     }
-    uint32_t fd, fs, ws, wl;
-    TAU_CTL_LDRD(fd, fs, L, wdg_feed, wdg_feed_seen);
-    if (fd != fs) {
-        TAU_CTL_STRD(fd, seq, L, wdg_feed_seen, wdg_start);
-    }
+    uint32_t ws, wl;
     TAU_CTL_LDRD(ws, wl, L, wdg_start, wdg_lim);
-    uint32_t nf = bits & 0xffu;
+    uint32_t nf = bits & SENSE_FAULTS;
     if (TAU_UNLIKELY(nf != 0u || seq - ws > wl)) {
-        tick_rest(L, t, seq, t_us_of(t), bits & ~0xffu, nf, 0u, false);
+        tick_rest_common(L, t, seq, bits);
         return;
     }
     const tau_loop_setpoint_t *sp = L->sp_cur;
     uint32_t cst = 0;
     tau_q31_t uc;
-    unsigned kind = L->kind;
+    const unsigned kind = L->kind;
     if (kind == TAU_LOOP_CTRL_PD || kind == TAU_LOOP_CTRL_PID_TDF) {
-        /* the single-axis laws: (pos, vel) of encoder `channel` */
-        /* read back from the snapshot just written (two loads, rather than keeping all four
-         * measurements live in registers across the watchdog test) */
-        const unsigned ch = L->channel;
-        tau_q31_t xp = t->pos[ch], xv = t->vel[ch];
-        int32_t r0, r1;
-        TAU_CTL_LDRD(r0, r1, sp, r[0], r[1]);
-        tau_q31_t z0 = sub_flag(xp, r0, &cst);
-        tau_q31_t z1 = sub_flag(xv, r1, &cst);
+        tau_q31_t xp, r0, z0, z1;
+        axis_errors(L, t, sp, &xp, &r0, &z0, &z1, &cst);
+        TAU_CTL_STRD(z0, z1, t, z[0], z[1]);
         if (kind == TAU_LOOP_CTRL_PD) {
             /* the PD kernel inline (its gate keeps the status at 0), else the whole step */
             if (TAU_UNLIKELY(!tau_pd_fast(&L->ctrl.pd, z0, z1, &uc))) {
                 uc = tau_pd_step(&L->ctrl.pd, z0, z1);
-                cst |= L->ctrl.pd.status;
+                cst |= L->ctrl.pd.status & CTRL_STATUS_MASK;
             }
             t->delayed[0] = uc; /* tau_pd_step returns the delayed force */
         } else {
             uc = tau_pid_tdf_step(&L->ctrl.pid, r0, xp);
-            cst |= L->ctrl.pid.status;
+            cst |= L->ctrl.pid.status & CTRL_STATUS_MASK;
             t->delayed[0] = tau_delay_read(&L->ctrl.pid.delay);
         }
-        TAU_CTL_STRD(z0, z1, t, z[0], z[1]);
         uc = add_flag(uc, sp->u_ff, &cst);
     } else {
         uint64_t r = run_ctrl_call(L, sp, t);
         uint32_t hw = (uint32_t)(r >> 32);
         uc = (int32_t)(uint32_t)r;
-        cst = hw & ~FF_DONE;
+        cst = hw & CTRL_STATUS_MASK; /* FF_DONE above it */
         if ((hw & FF_DONE) == 0u) {
             uc = add_flag(uc, sp->u_ff, &cst);
         }
@@ -1148,9 +1146,9 @@ void tau_loop_tick(tau_loop_t *L)
         u = (int32_t)(uint32_t)r;
         cst |= (uint32_t)(r >> 32);
     }
-    tau_hal_actuator_write(u);
     TAU_CTL_STRD(u_raw, u, t, u_raw, u);
-    t->status = (cst & CTRL_STATUS_MASK) | bits | L->st_fast;
+    tau_hal_actuator_write(u);
+    t->status = cst | bits | L->st_fast; /* cst within CTRL_STATUS_MASK on every branch */
     BARRIER();
     t->seq = seq;
     BARRIER();
@@ -1259,7 +1257,15 @@ void tau_loop_enable(tau_loop_t *loop, bool on)
 
 void tau_loop_watchdog_feed(tau_loop_t *loop)
 {
-    loop->wdg_feed++; /* its own counter: the next tick sees it, no request word */
+    /* The next tick is seq + 1 only if no tick runs between the read and the write: the
+     * interrupt is masked for them (the tick that applies an enable also writes wdg_start, so
+     * the later of the two counts, as the order of events has it). No request word: the common
+     * path reads wdg_start with the bound it compares against. */
+    uint32_t irq = tau_hal_critical_enter();
+    BARRIER();
+    loop->wdg_start = loop->seq + 1u;
+    BARRIER();
+    tau_hal_critical_exit(irq);
 }
 
 void tau_loop_estop(tau_loop_t *loop)

@@ -867,6 +867,34 @@ static void test_loop_telemetry_sequence_increments_every_tick(void **state)
     assert_int_equal(tau_hal_fake.writes, 10 + 1); /* one per tick plus the init's zero command */
 }
 
+/* tau_hal_sense through the per-channel reads (tau_hal_sense_reads, as the ports without a
+ * faster way return it): the time base, both counts, and a mask of the reads that failed, whose
+ * counts stay unwritten. */
+static void test_hal_sense_reports_failed_channels_and_keeps_their_counts(void **state)
+{
+    (void)state;
+    tau_hal_fake.now_us = 1234u;
+    tau_hal_fake.count[0] = -7;
+    tau_hal_fake.count[1] = 40000;
+    uint32_t t_us = 0;
+    int32_t cnt[TAU_HAL_N_ENCODERS] = {11, 22};
+    assert_int_equal(tau_hal_sense(&t_us, cnt), 0u);
+    assert_int_equal(t_us, 1234u);
+    assert_int_equal(cnt[0], -7);
+    assert_int_equal(cnt[1], 40000);
+    for (unsigned bad = 1; bad < 4u; bad++) {
+        tau_hal_fake.enc_err[0] = (bad & 1u) ? TAU_ERR_STATE : TAU_OK;
+        tau_hal_fake.enc_err[1] = (bad & 2u) ? TAU_ERR_RANGE : TAU_OK;
+        tau_hal_fake.now_us = 100u + bad;
+        cnt[0] = 11;
+        cnt[1] = 22;
+        assert_int_equal(tau_hal_sense(&t_us, cnt), bad);
+        assert_int_equal(t_us, 100u + bad);
+        assert_int_equal(cnt[0], (bad & 1u) ? 11 : -7);
+        assert_int_equal(cnt[1], (bad & 2u) ? 22 : 40000);
+    }
+}
+
 /* ------------------------------------------------------------------ common-path windows */
 
 static uint64_t edge_rng_state = 0x9E3779B97F4A7C15u;
@@ -876,6 +904,21 @@ static uint64_t edge_rng(void)
     edge_rng_state ^= edge_rng_state >> 7;
     edge_rng_state ^= edge_rng_state << 17;
     return edge_rng_state;
+}
+
+/* The edge tests' config (defaults, no watchdog); returns a random word for its scale. */
+static uint64_t edge_cfg(tau_loop_cfg_t *cfg)
+{
+    tau_loop_cfg_default(cfg, PERIOD_US);
+    cfg->watchdog_ticks = 0;
+    return edge_rng();
+}
+
+/* A scale mantissa of either sign, |m| >= 2^23, from the low 32 bits of r. */
+static int32_t edge_mantissa(uint64_t r)
+{
+    int32_t m = (int32_t)((r & 0x7fffffffu) | ((uint32_t)1 << 23));
+    return ((r >> 31) & 1u) ? -m : m;
 }
 
 /* round((cnt - off)·m / 2^s), half up, before saturation: 128-bit, independent of the loop. */
@@ -920,13 +963,8 @@ static void test_loop_position_window_edges_match_exact_formula(void **state)
     int n_fault = 0, n_ok = 0;
     for (int k = 0; k < 200; k++) {
         tau_loop_cfg_t cfg;
-        tau_loop_cfg_default(&cfg, PERIOD_US);
-        cfg.watchdog_ticks = 0;
-        uint64_t r = edge_rng();
-        int32_t m = (int32_t)((r & 0x7fffffffu) | ((uint32_t)1 << 23));
-        if ((r >> 31) & 1u) {
-            m = -m;
-        }
+        uint64_t r = edge_cfg(&cfg);
+        int32_t m = edge_mantissa(r);
         int8_t sh = (int8_t)((k % 4 == 0) ? (int)((r >> 32) % 63u) : 1 + (int)((r >> 32) % 32u));
         cfg.enc_scale[0] = (tau_gain_t){m, sh};
         cfg.enc_offset[0] = (int32_t)(edge_rng() >> 33) - (1 << 30);
@@ -971,6 +1009,70 @@ static void test_loop_position_window_edges_match_exact_formula(void **state)
     assert_true(n_fault > 5000 && n_ok > 5000); /* both sides of the edges were hit */
 }
 
+/* The common path's filtered velocity has no range test of its own: the estimator's window keeps
+ * |v0| <= vel_limit there (tau_vel_set_limit), so its output stays within the limit after one
+ * that was. Over random scales (shifts 1..32, both signs), filter coefficients (and none) and
+ * limits (0 to INT32_MAX), count differences aimed at the limit's edges (v0 = +-limit + -2..2)
+ * and random ones give the estimator's own output (a tau_vel without a limit, stepped alongside)
+ * and raise VEL_RANGE exactly when it saturated or |v| > vel_limit; after a fault the loop is
+ * cleared and re-enabled. 200 configs x 400 ticks, most of them on the common path (a tick
+ * whose req_ack equals req_seen takes it). */
+static void test_loop_velocity_limit_matches_exact_estimator(void **state)
+{
+    (void)state;
+    int n_fault = 0, n_ok = 0, n_common = 0;
+    for (int k = 0; k < 200; k++) {
+        tau_loop_cfg_t cfg;
+        uint64_t r = edge_cfg(&cfg);
+        int32_t m = edge_mantissa(r);
+        int8_t sh = (int8_t)(1 + (int)((r >> 32) % 32u));
+        cfg.vel_scale[0] = (tau_gain_t){m, sh};
+        cfg.vel_alpha = (k % 5 == 0) ? TAU_Q31_MAX : (int32_t)((edge_rng() >> 33) | 1u);
+        cfg.vel_limit[0] = (k % 7 == 0) ? INT32_MAX
+                                        : (int32_t)(edge_rng() >> (33 + edge_rng() % 24u));
+        const int32_t lim = cfg.vel_limit[0];
+        tau_vel_t ref;
+        tau_vel_cfg_t vc = {cfg.vel_scale[0], cfg.vel_alpha};
+        assert_int_equal(tau_vel_init(&ref, &vc), TAU_OK);
+        tau_hal_fake_reset();
+        uint32_t c = (uint32_t)edge_rng();
+        tau_hal_fake.count[0] = (int32_t)c;
+        assert_int_equal(tau_loop_init(&loop, &cfg, &storage), TAU_OK);
+        tau_loop_enable(&loop, true);
+        bool clear = false;
+        for (int n = 0; n < 400; n++) {
+            uint64_t q = edge_rng();
+            double target = (q & 1u) ? 1.0 : -1.0;
+            target = target * lim + (double)((int)((q >> 8) % 5u) - 2);
+            int64_t d = (q & 2u) ? llround(target * ldexp(1.0, sh) / m) + (int)((q >> 16) % 3u) - 1
+                                 : (int64_t)(int32_t)(q >> 32) >> ((q >> 24) % 32u);
+            c += (uint32_t)d;
+            tau_hal_fake.count[0] = (int32_t)c;
+            n_common += (loop.req_ack == loop.req_seen);
+            tick();
+            if (clear) {
+                tau_vel_reset(&ref); /* the clear resets the estimators before they step */
+                clear = false;
+            }
+            int32_t v = tau_vel_step(&ref, (int32_t)c);
+            bool out = (ref.status & TAU_STATUS_SAT_ACC) != 0 || tau_q31_abs(v) > lim;
+            tau_loop_telemetry_t t = telem();
+            assert_int_equal(t.vel[0], v);
+            assert_int_equal((t.faults_new & TAU_LOOP_FAULT_VEL_RANGE) != 0u, out);
+            if (out) {
+                n_fault++;
+                tau_loop_clear_faults(&loop);
+                tau_loop_enable(&loop, true);
+                clear = true;
+            } else {
+                n_ok++;
+            }
+        }
+    }
+    assert_true(n_fault > 2000 && n_ok > 20000); /* both sides of the limit were hit */
+    assert_true(n_common > 20000);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -996,6 +1098,9 @@ int main(void)
         cmocka_unit_test_setup(test_loop_fblin_pr_dispatch_matches_modules, setup),
         cmocka_unit_test_setup(test_loop_telemetry_sequence_increments_every_tick, setup),
         cmocka_unit_test_setup(test_loop_position_window_edges_match_exact_formula, setup),
+        cmocka_unit_test_setup(test_loop_velocity_limit_matches_exact_estimator, setup),
+        cmocka_unit_test_setup(test_hal_sense_reports_failed_channels_and_keeps_their_counts,
+                               setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -193,9 +193,6 @@ typedef struct {
     uint32_t bias_hi; /* word of (bias + count * m) >> s */
     int32_t m;       /* enc_scale mantissa */
     uint32_t mul;    /* 2^(32-s) */
-    int32_t vlim;    /* vel_limit */
-    uint32_t vlim2;  /* 2 * vel_limit: |v| <= vel_limit iff (uint32_t)(v + vlim) <= vlim2 (but
-                        for v = INT32_MIN, which the exact test decides) */
     int32_t key_off; /* the enc_offset, enc_scale and pos_limit the window was derived from */
     tau_gain_t key_g;
     int32_t key_lim;
@@ -215,9 +212,9 @@ typedef struct {
                                          may call) */
     uint32_t req_ack;                 /* [isr-owned] req_seen while the next tick may take the
                                          common path, else req_seen + 2^31 (see tau_loop.c) */
-    volatile uint32_t wdg_feed;       /* [thread-owned] incremented by tau_loop_watchdog_feed */
-    uint32_t wdg_feed_seen;           /* [isr-owned] */
-    uint32_t wdg_start;               /* [isr-owned] tick of the last feed or enable */
+    volatile uint32_t wdg_start;      /* the tick the watchdog counts from: the tick that applies
+                                         an enable writes its seq, tau_loop_watchdog_feed seq + 1
+                                         (the next tick) in a critical section */
     uint32_t wdg_lim;                 /* [isr-owned] watchdog_ticks - 1 of the active config (0
                                          ticks: UINT32_MAX, never) */
     const tau_loop_setpoint_t *sp_cur; /* [isr-owned] &sp[sp_active] */
@@ -324,7 +321,8 @@ tau_err_t tau_loop_set_setpoint(tau_loop_t *loop, const tau_loop_setpoint_t *sp)
  * and arms the watchdog; it has no effect while a fault is latched. [thread] */
 void tau_loop_enable(tau_loop_t *loop, bool on);
 
-/* Feed the command watchdog (the CAN handler calls this for every valid command). [thread] */
+/* Feed the command watchdog (the CAN handler calls this for every valid command): the count
+ * restarts at the next tick. Masks the control interrupt for a few instructions. [thread] */
 void tau_loop_watchdog_feed(tau_loop_t *loop);
 
 /* Latch TAU_LOOP_FAULT_ESTOP at the next tick. [any] */

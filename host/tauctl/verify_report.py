@@ -506,19 +506,26 @@ def _scatter_roots(
     ax.grid(True, alpha=0.25)
 
 
+def _legend_below(fig, ax, rows: int) -> None:
+    """The root markers' legend in a band under the axes, where it covers no root."""
+    handles, labels = ax.get_legend_handles_labels()
+    ncol = -(-len(labels) // rows)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.06 * rows + 0.02, 1, 1))
+
+
 def _root_map(v: ScenarioVerdict):
     _rows, apart = match_roots(v)
     const = [z for k, z, why in apart if k == "identified" and why.startswith("constant")]
     unmatched = [z for k, z, why in apart if k == "identified" and not why.startswith("constant")]
     box = _dominant_box(v)
     if box is None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
         _scatter_roots(ax, v, const, unmatched)
-        ax.legend(fontsize=7, loc="best")
         ax.set_title(f"{v.name}: roots", fontsize=9)
-        fig.tight_layout()
+        _legend_below(fig, ax, rows=2)
         return fig
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.2), gridspec_kw={"width_ratios": [1, 1.15]})
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.6), gridspec_kw={"width_ratios": [1, 1.15]})
     _scatter_roots(ax0, v, const, unmatched)
     ax0.add_patch(
         matplotlib.patches.Rectangle(
@@ -536,9 +543,8 @@ def _root_map(v: ScenarioVerdict):
     ax1.set_xlim(box[0], box[1])
     ax1.set_ylim(box[2], box[3])
     ax1.set_title("dominant roots", fontsize=9)
-    ax1.legend(fontsize=7, loc="best", framealpha=0.85)
     fig.suptitle(f"{v.name}: roots", fontsize=10)
-    fig.tight_layout()
+    _legend_below(fig, ax0, rows=1)
     return fig
 
 
